@@ -1,0 +1,5 @@
+import sys
+
+from mpfem.cli import main
+
+sys.exit(main())

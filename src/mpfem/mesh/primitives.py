@@ -1,0 +1,83 @@
+"""Meshes of simple shapes: structured boxes (no mesher needed) and gmsh spheres."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mpfem.errors import InputError
+from mpfem.mesh.core import TetMesh, oriented
+
+# Kuhn (Freudenthal) split of the unit cube into six tets along the main diagonal 0-7; the cube's
+# corners are numbered i + 2 j + 4 k. Neighbouring cubes share conforming face diagonals.
+_KUHN = np.array([[0, 1, 3, 7], [0, 3, 2, 7], [0, 2, 6, 7], [0, 6, 4, 7], [0, 4, 5, 7], [0, 5, 1, 7]])
+
+
+def box(lengths, divisions, origin=(0.0, 0.0, 0.0)) -> TetMesh:
+    """A box [origin, origin + lengths] (mm) of nx*ny*nz cubes, each split into six tets."""
+    lengths = np.asarray(lengths, dtype=np.float64)
+    nx, ny, nz = (int(n) for n in divisions)
+    if min(nx, ny, nz) < 1 or np.any(lengths <= 0):
+        raise InputError("box", "lengths must be positive and divisions at least 1")
+    axes = [np.linspace(0.0, L, n + 1) for L, n in zip(lengths, (nx, ny, nz))]
+    gx, gy, gz = np.meshgrid(*axes, indexing="ij")
+    points = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()]) + np.asarray(origin, dtype=np.float64)
+
+    def nid(i, j, k):
+        return (i * (ny + 1) + j) * (nz + 1) + k
+
+    i, j, k = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij")
+    i, j, k = i.ravel(), j.ravel(), k.ravel()
+    corners = np.stack([nid(i + (c & 1), j + ((c >> 1) & 1), k + ((c >> 2) & 1)) for c in range(8)], axis=1)
+    tets = corners[:, _KUHN].reshape(-1, 4)
+    return TetMesh(points, oriented(points, tets)).checked("box")
+
+
+def sphere(radius: float, size: float, center=(0.0, 0.0, 0.0), surface_size: float | None = None) -> TetMesh:
+    """A tetrahedral ball of ``radius`` (mm) meshed by gmsh with target edge ``size`` (mm).
+
+    ``surface_size`` (optional) refines the mesh near the surface, where contact happens.
+    """
+    if radius <= 0 or size <= 0:
+        raise InputError("sphere", "radius and mesh_size must be positive")
+    if size > radius:
+        raise InputError("mesh_size", f"{size} mm is larger than the sphere radius {radius} mm",
+                         "use a mesh_size of at most radius / 4")
+    import gmsh
+
+    initialized_here = not gmsh.isInitialized()
+    if initialized_here:
+        gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("sphere")
+        gmsh.model.occ.addSphere(0.0, 0.0, 0.0, radius)
+        gmsh.model.occ.synchronize()
+        gmsh.option.setNumber("Mesh.MeshSizeMin", min(size, surface_size or size))
+        gmsh.option.setNumber("Mesh.MeshSizeMax", size)
+        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+        gmsh.option.setNumber("Mesh.Algorithm3D", 1)
+        gmsh.option.setNumber("Mesh.Optimize", 1)
+        gmsh.option.setNumber("General.NumThreads", 1)
+        if surface_size is not None:
+            surfaces = [tag for _, tag in gmsh.model.getEntities(2)]
+            fd = gmsh.model.mesh.field.add("Distance")
+            gmsh.model.mesh.field.setNumbers(fd, "SurfacesList", surfaces)
+            ft = gmsh.model.mesh.field.add("Threshold")
+            gmsh.model.mesh.field.setNumber(ft, "InField", fd)
+            gmsh.model.mesh.field.setNumber(ft, "SizeMin", surface_size)
+            gmsh.model.mesh.field.setNumber(ft, "SizeMax", size)
+            gmsh.model.mesh.field.setNumber(ft, "DistMin", 0.0)
+            gmsh.model.mesh.field.setNumber(ft, "DistMax", 0.5 * radius)
+            gmsh.model.mesh.field.setAsBackgroundMesh(ft)
+        gmsh.model.mesh.generate(3)
+        node_tags, coords, _ = gmsh.model.mesh.getNodes()
+        _, elem_nodes = gmsh.model.mesh.getElementsByType(4)
+        gmsh.model.remove()
+    finally:
+        if initialized_here:
+            gmsh.finalize()
+    index = np.empty(int(node_tags.max()) + 1, dtype=np.int64)
+    index[node_tags.astype(np.int64)] = np.arange(node_tags.size)
+    points = coords.reshape(-1, 3) + np.asarray(center, dtype=np.float64)
+    tets = index[elem_nodes.astype(np.int64).reshape(-1, 4)]
+    return TetMesh(points, oriented(points, tets)).checked("sphere")
