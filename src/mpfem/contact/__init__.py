@@ -1,0 +1,1 @@
+"""Contact: rigid walls and particle-particle penalty contact."""

@@ -1,0 +1,112 @@
+"""Node-to-plane penalty kernels of rigid walls (numba, serial: a wall touches only surface
+nodes, and a serial sum keeps the reaction bit-identical on any thread count).
+
+Plane through p with unit normal n pointing into the material. For a node at x::
+
+    gap        g   = (x - p) . n          (negative: penetration)
+    normal     f_n = -k g n  if g < 0     (force on the node, N)
+    energy     E_n = k g^2 / 2            (stored penalty energy, mJ)
+
+Coulomb friction with elastic stick (tangential penalty k_t = k), carried per node::
+
+    f_t,trial = P_t (f_t,old - k du_t),   du_t = slip increment of the node relative to the wall
+    |f_t,trial| <= mu |f_n|:  stick, f_t = f_t,trial
+    else:                     slip,  f_t = mu |f_n| f_t,trial / |f_t,trial|,
+                              dissipation += mu |f_n| (|f_t,trial| - mu |f_n|) / k
+    stored stick energy |f_t|^2 / (2 k)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+
+
+@nb.njit(cache=True)
+def wall_frictionless(nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out):
+    """Add penalty forces; return (reaction on the wall Fx, Fy, Fz, stored energy, most negative gap)."""
+    rx = 0.0
+    ry = 0.0
+    rz = 0.0
+    energy = 0.0
+    gmin = math.inf
+    for i in range(nodes.shape[0]):
+        a = nodes[i]
+        g = (x[a, 0] - px) * nx + (x[a, 1] - py) * ny + (x[a, 2] - pz) * nz
+        gap_out[i] = g
+        if g < gmin:
+            gmin = g
+        if g < 0.0:
+            f = -k[i] * g
+            force[a, 0] += f * nx
+            force[a, 1] += f * ny
+            force[a, 2] += f * nz
+            rx -= f * nx
+            ry -= f * ny
+            rz -= f * nz
+            energy += 0.5 * k[i] * g * g
+    return rx, ry, rz, energy, gmin
+
+
+@nb.njit(cache=True)
+def wall_coulomb(nodes, x, x_prev, dpx, dpy, dpz, px, py, pz, nx, ny, nz, k, mu, ft, force, gap_out):
+    """Penalty normal force plus Coulomb friction with elastic stick.
+
+    ft (s, 3) tangential force per node (state, updated in place); x_prev the node positions at
+    the previous call (updated in place); (dpx, dpy, dpz) the wall's displacement increment.
+    Returns (Fx, Fy, Fz reaction on the wall, stored energy, dissipation increment, min gap).
+    """
+    rx = 0.0
+    ry = 0.0
+    rz = 0.0
+    energy = 0.0
+    dissipated = 0.0
+    gmin = math.inf
+    for i in range(nodes.shape[0]):
+        a = nodes[i]
+        g = (x[a, 0] - px) * nx + (x[a, 1] - py) * ny + (x[a, 2] - pz) * nz
+        gap_out[i] = g
+        if g < gmin:
+            gmin = g
+        dux = x[a, 0] - x_prev[i, 0] - dpx
+        duy = x[a, 1] - x_prev[i, 1] - dpy
+        duz = x[a, 2] - x_prev[i, 2] - dpz
+        x_prev[i, 0] = x[a, 0]
+        x_prev[i, 1] = x[a, 1]
+        x_prev[i, 2] = x[a, 2]
+        if g >= 0.0:
+            ft[i, 0] = 0.0
+            ft[i, 1] = 0.0
+            ft[i, 2] = 0.0
+            continue
+        fn = -k[i] * g
+        tx = ft[i, 0] - k[i] * dux
+        ty = ft[i, 1] - k[i] * duy
+        tz = ft[i, 2] - k[i] * duz
+        tn = tx * nx + ty * ny + tz * nz
+        tx -= tn * nx
+        ty -= tn * ny
+        tz -= tn * nz
+        tmag = math.sqrt(tx * tx + ty * ty + tz * tz)
+        limit = mu * fn
+        if tmag > limit:
+            dissipated += limit * (tmag - limit) / k[i]
+            s = limit / tmag
+            tx *= s
+            ty *= s
+            tz *= s
+        ft[i, 0] = tx
+        ft[i, 1] = ty
+        ft[i, 2] = tz
+        fx = fn * nx + tx
+        fy = fn * ny + ty
+        fz = fn * nz + tz
+        force[a, 0] += fx
+        force[a, 1] += fy
+        force[a, 2] += fz
+        rx -= fx
+        ry -= fy
+        rz -= fz
+        energy += 0.5 * k[i] * g * g + 0.5 * (tx * tx + ty * ty + tz * tz) / k[i]
+    return rx, ry, rz, energy, dissipated, gmin

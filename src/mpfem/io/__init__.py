@@ -1,0 +1,1 @@
+"""Histories (HDF5), field output (VTU), checkpoints."""

@@ -1,0 +1,267 @@
+"""Dense random packings of irregular, near-spherical granules in a box, without overlaps.
+
+Algorithm (compression with overlap relaxation, in the spirit of Jodrey & Tory 1985): the granules
+(random radii and shapes, fixed random orientations) are first placed by random sequential addition
+in a dilute box. The box is then shrunk step by step, every centre scaled affinely with it, and the
+overlaps that a step creates are removed by repeated projection: each overlapping pair is pushed
+apart along the line of centres, each granule pushed back inside the walls. A step whose overlaps
+cannot be removed is undone and the step halved; the packing is jammed when the step falls below
+``min_step``, or finished when the target density is reached. Particles are never shrunk.
+
+Non-overlap is exact for the triangulated surfaces that are returned (and meshed): with the support
+function h_i(u) = max_v (x_v - c_i) . u over the vertices of granule i, two granules with centre
+distance d along u are apart by at least ``d - h_i(u) - h_j(-u)``, since a plane normal to u
+separates their convex hulls. Every pair keeps ``d >= h_i(u) + h_j(-u) + particle_gap`` and every
+granule keeps ``wall_gap`` to each wall (both mm). The criterion is conservative for non-convex dents.
+
+Relative density = sum of the granules' (polyhedral) volumes / box volume.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mpfem.errors import InputError
+from mpfem.mesh.granule import Granule, random_granule
+
+#: Defaults: MCC granules of the thesis (radius about 0.4-0.45 mm).
+DEFAULT_RADIUS = 0.43          # mm, mean granule radius
+DEFAULT_RADIUS_SPREAD = 0.05   # relative standard deviation of the radii
+DEFAULT_ROUGHNESS = 0.04       # relative RMS deviation of the surface from a sphere
+DEFAULT_TARGET_DENSITY = 0.62  # stop compressing here (a small box jams below this)
+DEFAULT_WALL_GAP = 0.01        # mm, clearance to every wall
+DEFAULT_PARTICLE_GAP = 0.005   # mm, clearance between granules
+DEFAULT_SUBDIVISIONS = 2       # icosphere level of the surfaces: 320 triangles, edge ~0.3 R
+#: Largest ratio of box edges when the box compresses freely (the thesis's cell: 3.12/2.64 = 1.18).
+DEFAULT_MAX_ASPECT = 1.2
+#: Radii are drawn from a normal law truncated at this many standard deviations.
+RADIUS_TRUNCATION = 2.0
+#: Density of the dilute start.
+START_DENSITY = 0.15
+#: Compression: first relative shrink of the box edge per step, smallest step before "jammed",
+#: projection sweeps allowed per step, extra push (relative) beyond the exact overlap.
+FIRST_STEP = 0.02
+MIN_STEP = 2e-4
+MAX_SWEEPS = 200
+OVERPUSH = 0.05
+#: Shaking of a jammed packing: rounds, and random displacement per round (relative to the radius).
+DEFAULT_SHAKES = 20
+SHAKE = 0.05
+#: Random sequential addition: attempts per granule before giving up.
+RSA_ATTEMPTS = 10000
+
+
+@dataclass
+class GeneratedPacking:
+    """Granules and their surfaces in a box (mm). ``surfaces[i]`` = (vertices (n, 3), faces (k, 3))."""
+
+    granules: list[Granule]
+    surfaces: list[tuple[np.ndarray, np.ndarray]]
+    box_min: np.ndarray
+    box_max: np.ndarray
+    volumes: np.ndarray
+    relative_density: float
+    jammed: bool
+    params: dict = field(default_factory=dict)
+
+
+def _candidate_pairs(c, bound, gap):
+    """Index pairs (i < j) whose bounding spheres come within ``gap`` (mm)."""
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(c).query_pairs(2.0 * bound.max() + gap, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    near = np.linalg.norm(c[j] - c[i], axis=1) < bound[i] + bound[j] + gap
+    return i[near], j[near]
+
+
+def _pair_overlaps(c, rel, bound, gap, with_gradient=False):
+    """Overlap o_ij = h_i(u) + h_j(-u) + gap - d (mm) of the near pairs, u = (c_j - c_i) / d.
+
+    With ``with_gradient`` also returns do/dc_j (= -do/dc_i), (p, 3): with the maximising vertices
+    v_i, v_j of the support functions, o = (v_i - v_j) . u + gap - d, so
+    do/dc_j = (I - u u^T)(v_i - v_j) / d - u.
+    """
+    i, j = _candidate_pairs(c, bound, gap)
+    d = c[j] - c[i]
+    dist = np.maximum(np.linalg.norm(d, axis=1), 1e-300)
+    u = d / dist[:, None]
+    p = np.arange(len(i))
+    vi = rel[i, np.einsum("pvk,pk->pv", rel[i], u).argmax(axis=1)] if len(i) else np.empty((0, 3))
+    vj = rel[j, np.einsum("pvk,pk->pv", rel[j], -u).argmax(axis=1)] if len(i) else np.empty((0, 3))
+    w = vi - vj
+    o = np.einsum("pk,pk->p", w, u) + gap - dist
+    if not with_gradient:
+        return i, j, o
+    wu = np.einsum("pk,pk->p", w, u)
+    grad_j = (w - wu[:, None] * u) / dist[:, None] - u
+    del p
+    return i, j, o, grad_j
+
+
+def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, sweeps):
+    """Remove overlaps: minimise E = sum max(0, o_ij)^2 over the centres with the walls as bounds
+    (L-BFGS-B), aiming at a slightly larger gap so that the exact check below passes.
+
+    Returns (centres, success)."""
+    from scipy.optimize import minimize
+
+    lo = box_min + wall_gap + lo_ext
+    hi = box_max - wall_gap - hi_ext
+    if np.any(lo > hi):
+        return c, False
+    aim = gap * (1.0 + OVERPUSH) + OVERPUSH * 1e-3 * bound.mean()
+    n = len(c)
+
+    def energy(x):
+        cc = x.reshape(n, 3)
+        i, j, o, gj = _pair_overlaps(cc, rel, bound, aim, with_gradient=True)
+        pos = o > 0
+        i, j, o, gj = i[pos], j[pos], o[pos], gj[pos]
+        g = np.zeros((n, 3))
+        np.add.at(g, j, 2.0 * o[:, None] * gj)
+        np.add.at(g, i, -2.0 * o[:, None] * gj)
+        return float(np.sum(o * o)), g.ravel()
+
+    x0 = np.clip(c, lo, hi).ravel()
+    res = minimize(energy, x0, jac=True, method="L-BFGS-B",
+                   bounds=list(zip(np.repeat(lo, 1).ravel(), hi.ravel())),
+                   options=dict(maxiter=sweeps, ftol=0.0, gtol=0.0))
+    c = np.clip(res.x.reshape(n, 3), lo, hi)
+    _, _, o = _pair_overlaps(c, rel, bound, gap)
+    return c, not np.any(o > 0)
+
+
+def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: float = DEFAULT_RADIUS_SPREAD,
+                   roughness: float = DEFAULT_ROUGHNESS, box=None,
+                   target_density: float = DEFAULT_TARGET_DENSITY, wall_gap: float = DEFAULT_WALL_GAP,
+                   particle_gap: float = DEFAULT_PARTICLE_GAP, subdivisions: int = DEFAULT_SUBDIVISIONS,
+                   aspect=(1.0, 1.0, 1.0), max_aspect: float = DEFAULT_MAX_ASPECT, shakes: int = DEFAULT_SHAKES,
+                   seed: int = 0) -> GeneratedPacking:
+    """A dense random packing of ``n`` granules (see the module docstring).
+
+    ``radius`` mean radius (mm), ``radius_spread`` relative standard deviation, ``roughness``
+    relative RMS deviation from a sphere. ``box`` (3 edge lengths, mm) fixes the final box
+    (``InputError`` if the granules jam before it is reached); otherwise the box, of edge ratios
+    ``aspect``, is compressed to ``target_density`` or until it jams. The box has its lower corner at
+    the origin. The same ``seed`` gives the same packing.
+    """
+    n = int(n)
+    if n < 1:
+        raise InputError("n", f"need at least one particle, got {n}")
+    if not 0 <= radius_spread < 1.0 / RADIUS_TRUNCATION:
+        raise InputError("radius_spread", f"{radius_spread} outside [0, {1 / RADIUS_TRUNCATION})")
+    if not 0 < target_density < 0.75:
+        raise InputError("target_density", f"{target_density} is not a packing density in (0, 0.75)")
+    if wall_gap < 0 or particle_gap < 0:
+        raise InputError("gap", "wall_gap and particle_gap must be >= 0 mm")
+    rng = np.random.default_rng(seed)
+    z = np.clip(rng.normal(size=n), -RADIUS_TRUNCATION, RADIUS_TRUNCATION)
+    radii = radius * (1.0 + radius_spread * z)
+    granules = [random_granule(rng, r, roughness) for r in radii]
+    surfaces0 = [g.surface(subdivisions) for g in granules]  # centred at the origin
+    rel = np.stack([v for v, _ in surfaces0])                 # (n, nv, 3), relative to the centre
+    faces = surfaces0[0][1]
+    volumes = np.array([_volume(v, faces) for v in rel])
+    bound = np.linalg.norm(rel, axis=2).max(axis=1)
+    lo_ext, hi_ext = -rel.min(axis=1), rel.max(axis=1)
+    aspect = np.asarray(aspect, dtype=np.float64)
+    aspect = aspect / np.cbrt(aspect.prod())
+    solid = volumes.sum()
+    if box is not None:
+        target = np.asarray(box, dtype=np.float64)
+        if target.shape != (3,) or np.any(target <= 0):
+            raise InputError("box", f"box must be three positive edge lengths (mm), got {box}")
+        if solid / target.prod() >= 0.75:
+            raise InputError("box", f"{n} granules need {solid:.3g} mm^3, {solid / target.prod():.0%} "
+                             "of the box; no random packing is that dense", "use a larger box or fewer particles")
+    else:
+        target = aspect * np.cbrt(solid / target_density)
+    start = np.maximum(target, aspect * np.cbrt(solid / START_DENSITY))
+    start = np.maximum(start, 2.0 * (bound.max() + wall_gap) * 1.01)
+    box_min = np.zeros(3)
+    c = _rsa(rng, start, bound, lo_ext, hi_ext, wall_gap, particle_gap)
+    edges, jammed, shakes_left = start.copy(), False, int(shakes)
+    # Isotropic steps first, then one axis at a time (the box edges adapt to the arrangement,
+    # within ``max_aspect`` of each other): each axis keeps its own step, halved when it fails.
+    steps = np.full(3, FIRST_STEP)
+    while np.any(edges > target):
+        progressed = False
+        for axes in ([0, 1, 2], [0], [1], [2]) if box is None else ([0, 1, 2],):
+            if np.all(steps[axes] < MIN_STEP):
+                continue
+            trial = edges.copy()
+            trial[axes] = np.maximum(edges[axes] * (1.0 - steps[axes]), target[axes] if box is not None else 0)
+            if box is None and trial.max() / trial.min() > max_aspect:
+                steps[axes] *= 0.5
+                continue
+            moved = c * (trial / edges)
+            moved, ok = _relax(moved, rel, bound, lo_ext, hi_ext, box_min, trial, particle_gap, wall_gap, MAX_SWEEPS)
+            if ok:
+                c, edges, progressed = moved, trial, True
+                if box is None and solid / edges.prod() >= target_density:
+                    break
+            else:
+                steps[axes] *= 0.5
+        if box is None and solid / edges.prod() >= target_density:
+            break
+        if not progressed and np.all(steps < MIN_STEP):
+            # Jammed: shake (random moves of SHAKE * mean radius, then relax in the same box) and
+            # compress again, up to ``shakes`` times; keep the shaken state only if it is valid.
+            if shakes_left == 0:
+                jammed = True
+                break
+            shakes_left -= 1
+            kicked = c + rng.normal(scale=SHAKE * radius, size=c.shape)
+            kicked, ok = _relax(kicked, rel, bound, lo_ext, hi_ext, box_min, edges, particle_gap, wall_gap,
+                                MAX_SWEEPS)
+            if ok:
+                c = kicked
+            steps[:] = FIRST_STEP / 4
+    if box is not None and np.any(edges > target * (1 + 1e-12)):
+        raise InputError("box", f"the {n} granules jam at relative density {solid / edges.prod():.3f} "
+                         f"in a box of {np.round(edges, 3).tolist()} mm, before reaching {target.tolist()} mm",
+                         "use a larger box, fewer or smaller particles")
+    surfaces = [(c[k] + rel[k], faces.copy()) for k in range(n)]
+    granules = [g.moved(c[k]) for k, g in enumerate(granules)]
+    params = dict(n=n, radius=radius, radius_spread=radius_spread, roughness=roughness,
+                  target_density=target_density, wall_gap=wall_gap, particle_gap=particle_gap,
+                  subdivisions=subdivisions, seed=seed)
+    return GeneratedPacking(granules, surfaces, box_min, box_min + edges, volumes,
+                            float(solid / edges.prod()), jammed, params)
+
+
+def _volume(v, f):
+    t = v[f]
+    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
+
+
+def _rsa(rng, edges, bound, lo_ext, hi_ext, wall_gap, gap):
+    """Random sequential addition by bounding spheres (dilute start), largest granule first."""
+    order = np.argsort(-bound)
+    c = np.zeros((len(bound), 3))
+    placed = []
+    for k in order:
+        lo, hi = wall_gap + lo_ext[k], edges - wall_gap - hi_ext[k]
+        for _ in range(RSA_ATTEMPTS):
+            x = lo + rng.random(3) * (hi - lo)
+            if all(np.linalg.norm(x - c[m]) >= bound[k] + bound[m] + gap for m in placed):
+                break
+        else:
+            raise InputError("n", f"could not place {len(bound)} granules at the start density",
+                             "this is a bug for densities below 0.3; report it")
+        c[k] = x
+        placed.append(k)
+    return c
+
+
+def overlaps(packing: GeneratedPacking) -> np.ndarray:
+    """The separating-plane overlaps o_ij (mm, <= -particle_gap when apart) of all near pairs."""
+    c = np.array([g.center for g in packing.granules])
+    rel = np.stack([v - c[k] for k, (v, _) in enumerate(packing.surfaces)])
+    bound = np.linalg.norm(rel, axis=2).max(axis=1)
+    return _pair_overlaps(c, rel, bound, 0.0)[2]

@@ -1,0 +1,1 @@
+"""Explicit central-difference solver: model assembly, kernels, step loop."""

@@ -1,0 +1,347 @@
+"""The static Model (built once) and the time-varying State of an explicit run.
+
+Model: connectivity, reference geometry, lumped (scaled) masses, material parameter tables,
+the node -> element CSR table of the deterministic gather, and the surface (built lazily, only
+when a wall or contact term asks for it). State: positions, half-step velocities, forces,
+material state variables, energy accumulators, time.
+
+Parts are stored contiguously (nodes and elements), grouped by (material model, element
+formulation) so that one kernel call covers every part of a group.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mpfem.errors import InputError
+from mpfem.material.base import J2, Elastic
+from mpfem.mesh.core import TetMesh, boundary_faces
+
+#: Element formulations: the plain constant-strain tet and the averaged-nodal-pressure tet.
+ELEMENTS = ("tet4", "tet4-anp")
+
+
+@dataclass(slots=True)
+class PartInput:
+    """What the model builder needs for one part (the scene produces these)."""
+
+    name: str
+    mesh: TetMesh
+    material: Elastic | J2
+    element: str = "tet4-anp"
+    velocity: tuple = (0.0, 0.0, 0.0)
+    #: mass scaling of this part: None, {"factor": f} or {"target_dt": s}
+    mass_scaling: dict | None = None
+
+
+@dataclass(slots=True)
+class Part:
+    """A part's place in the model arrays: nodes [node_start, node_stop), elements likewise."""
+
+    name: str
+    material: Elastic | J2
+    element: str
+    node_start: int
+    node_stop: int
+    elem_start: int
+    elem_stop: int
+    added_mass: float = 0.0
+    mass: float = 0.0
+
+
+@dataclass(slots=True)
+class ElementGroup:
+    """Elements [elem_start, elem_stop) and nodes [node_start, node_stop) sharing one kernel."""
+
+    model: str  # "elastic" | "j2"
+    element: str  # "tet4" | "tet4-anp"
+    elem_start: int
+    elem_stop: int
+    node_start: int
+    node_stop: int
+
+    @property
+    def nodal_pressure(self) -> bool:
+        return self.element == "tet4-anp"
+
+    @property
+    def n_elements(self) -> int:
+        return self.elem_stop - self.elem_start
+
+
+@dataclass(slots=True)
+class Model:
+    """Static arrays of a run. Shapes: n nodes, m tets, M materials, R max hardening rows."""
+
+    X: np.ndarray  # (n, 3) reference positions, mm
+    tets: np.ndarray  # (m, 4) int64
+    parts: list[Part]
+    groups: list[ElementGroup]
+    materials: list  # M parameter objects
+    elem_part: np.ndarray  # (m,) int64
+    node_part: np.ndarray  # (n,) int64
+    elem_mat: np.ndarray  # (m,) int64
+    volume0: np.ndarray  # (m,) reference volumes, mm^3
+    dref_inv: np.ndarray  # (m, 9) inverse reference edge matrices (elastic parts), else (0, 9)
+    elem_rho: np.ndarray  # (m,) density after mass scaling, t/mm^3
+    mass: np.ndarray  # (n,) lumped mass after mass scaling, t
+    mass_unscaled: np.ndarray  # (n,)
+    inv_mass: np.ndarray  # (n,)
+    node_ptr: np.ndarray  # (n+1,) CSR node -> element
+    node_elems: np.ndarray  # (nnz,)
+    node_local: np.ndarray  # (nnz,) local slot 0..3 of the node in that element
+    node_volume0: np.ndarray  # (n,) sum of V0 of the elements around each node, mm^3
+    node_K: np.ndarray  # (n,) bulk modulus of the node's part, MPa
+    mat_K: np.ndarray  # (M,)
+    mat_mu: np.ndarray  # (M,)
+    hard_eps: np.ndarray  # (M, R)
+    hard_sig: np.ndarray  # (M, R)
+    hard_n: np.ndarray  # (M,)
+    hard_final: np.ndarray  # (M,)
+    initial_velocity: np.ndarray  # (n, 3) mm/s
+    bulk_viscosity: tuple[float, float]
+    _surface: tuple | None = field(default=None, repr=False)
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.X.shape[0])
+
+    @property
+    def n_elements(self) -> int:
+        return int(self.tets.shape[0])
+
+    @property
+    def added_mass_fraction(self) -> float:
+        m0 = float(self.mass_unscaled.sum())
+        return float(self.mass.sum()) / m0 - 1.0
+
+    def part_index(self, name: str) -> int:
+        for i, p in enumerate(self.parts):
+            if p.name == name:
+                return i
+        raise InputError("part", f"no part named {name!r}", f"parts are {[p.name for p in self.parts]}")
+
+    # -- surface, built the first time a wall or contact term needs it -------------------------
+    def _build_surface(self):
+        tris, owner = boundary_faces(self.tets)
+        order = np.argsort(self.elem_part[owner], kind="stable")
+        tris, owner = np.ascontiguousarray(tris[order]), np.ascontiguousarray(owner[order])
+        nodes = np.unique(tris)
+        self._surface = (tris, owner, self.elem_part[owner], nodes)
+
+    @property
+    def surface_triangles(self) -> np.ndarray:
+        """(k, 3) int64 outward-oriented boundary triangles of all parts, sorted by part."""
+        if self._surface is None:
+            self._build_surface()
+        return self._surface[0]
+
+    @property
+    def surface_owner(self) -> np.ndarray:
+        """(k,) element each surface triangle belongs to."""
+        if self._surface is None:
+            self._build_surface()
+        return self._surface[1]
+
+    @property
+    def surface_part(self) -> np.ndarray:
+        """(k,) part index of each surface triangle."""
+        if self._surface is None:
+            self._build_surface()
+        return self._surface[2]
+
+    @property
+    def surface_nodes(self) -> np.ndarray:
+        """(s,) sorted unique node indices on the surface."""
+        if self._surface is None:
+            self._build_surface()
+        return self._surface[3]
+
+    def bulk_modulus_of_elements(self, elems: np.ndarray) -> np.ndarray:
+        return self.mat_K[self.elem_mat[elems]]
+
+    def element_stable_increments(self) -> np.ndarray:
+        """Stable increment of each element in the reference configuration at rest (s), with
+        the mass-scaled density and the linear bulk viscosity: L / c_d (sqrt(1 + b1^2) - b1)."""
+        return reference_increments(self.X, self.tets, self.volume0, self.elem_rho,
+                                    self.mat_K[self.elem_mat], self.mat_mu[self.elem_mat], self.bulk_viscosity[0])
+
+
+@dataclass(slots=True)
+class State:
+    """Time-varying arrays of a run (see the module docstring)."""
+
+    x: np.ndarray  # (n, 3) positions at t, mm
+    v: np.ndarray  # (n, 3) velocities at t - dt/2, mm/s
+    fint: np.ndarray  # (n, 3) internal forces at x, N
+    force: np.ndarray  # (n, 3) total force (external - internal) at x, N
+    fe: np.ndarray  # (m, 4, 3) element force buffer
+    elem_dt: np.ndarray  # (m,) element stable increments at x
+    w_int: np.ndarray  # (n,) cumulative internal work per node, mJ
+    w_visc: np.ndarray  # (m,) cumulative bulk-viscosity dissipation per element, mJ
+    vol_cur: np.ndarray  # (m,) current volumes (tet4-anp groups), or (0,)
+    pressure: np.ndarray  # (n,) nodal pressures (tet4-anp groups), or (0,)
+    statevars: list  # per element group: (m_group, n_state) or None
+    t: float = 0.0
+    step: int = 0
+    dt: float = 0.0  # last increment used (x(t) = x(t - dt) + dt v)
+
+
+def reference_increments(X, tets, volume0, rho, K, mu, b1) -> np.ndarray:
+    """Element stable increments L / c_d (sqrt(1 + b1^2) - b1), L the shortest altitude 3V/A_max."""
+    p = X[tets]
+    faces = ((1, 2, 3), (0, 3, 2), (0, 1, 3), (0, 2, 1))
+    area = np.stack([0.5 * np.linalg.norm(np.cross(p[:, j] - p[:, i], p[:, k] - p[:, i]), axis=1)
+                     for i, j, k in faces], axis=1)
+    L = 3.0 * volume0 / area.max(axis=1)
+    cd = np.sqrt((K + 4.0 / 3.0 * mu) / rho)
+    return L / cd * (math.sqrt(1.0 + b1 * b1) - b1)
+
+
+def build_model(parts: list[PartInput], bulk_viscosity=(0.06, 1.2), mass_scaling: dict | None = None,
+                dt_safety: float = 0.9) -> Model:
+    """Assemble the model arrays from parts.
+
+    Mass scaling (per part, or ``mass_scaling`` for all parts without their own):
+    ``{"factor": f}`` multiplies the density by f; ``{"target_dt": dt}`` scales the density of
+    every element whose increment dt_safety * dt_e is below dt by (dt / (dt_safety dt_e))^2, so
+    the run's increment is dt (the semi-automatic scaling of the thesis, done once at the start).
+    """
+    if not parts:
+        raise InputError("part", "the scene has no parts", "add at least one [[part]]")
+    key = {("elastic", "tet4"): 0, ("elastic", "tet4-anp"): 1, ("j2", "tet4"): 2, ("j2", "tet4-anp"): 3}
+    for p in parts:
+        if p.element not in ELEMENTS:
+            raise InputError(f"part.{p.name}.element", f"unknown element {p.element!r}", f"use one of {ELEMENTS}")
+    order = sorted(range(len(parts)), key=lambda i: key[(parts[i].material.model, parts[i].element)])
+    materials, mat_index = [], {}
+    X_blocks, T_blocks, model_parts = [], [], []
+    n_off = e_off = 0
+    for i in order:
+        p = parts[i]
+        mesh = p.mesh.checked(f"part.{p.name}.mesh")
+        if id(p.material) not in mat_index:
+            mat_index[id(p.material)] = len(materials)
+            materials.append(p.material)
+        X_blocks.append(mesh.points)
+        T_blocks.append(mesh.tets + n_off)
+        model_parts.append(Part(p.name, p.material, p.element, n_off, n_off + mesh.n_nodes,
+                                e_off, e_off + mesh.n_tets))
+        n_off += mesh.n_nodes
+        e_off += mesh.n_tets
+    X = np.ascontiguousarray(np.concatenate(X_blocks))
+    tets = np.ascontiguousarray(np.concatenate(T_blocks))
+    n, m = X.shape[0], tets.shape[0]
+
+    elem_part = np.empty(m, dtype=np.int64)
+    node_part = np.empty(n, dtype=np.int64)
+    elem_mat = np.empty(m, dtype=np.int64)
+    initial_velocity = np.zeros((n, 3))
+    for ip, (i, part) in enumerate(zip(order, model_parts)):
+        elem_part[part.elem_start:part.elem_stop] = ip
+        node_part[part.node_start:part.node_stop] = ip
+        elem_mat[part.elem_start:part.elem_stop] = mat_index[id(parts[i].material)]
+        initial_velocity[part.node_start:part.node_stop] = np.asarray(parts[i].velocity, dtype=np.float64)
+
+    groups: list[ElementGroup] = []
+    for part in model_parts:
+        g = (part.material.model, part.element)
+        if groups and (groups[-1].model, groups[-1].element) == g:
+            groups[-1].elem_stop, groups[-1].node_stop = part.elem_stop, part.node_stop
+        else:
+            groups.append(ElementGroup(g[0], g[1], part.elem_start, part.elem_stop, part.node_start, part.node_stop))
+
+    M = len(materials)
+    mat_K = np.array([mt.bulk_modulus for mt in materials])
+    mat_mu = np.array([mt.shear_modulus for mt in materials])
+    rows = max((len(mt.hardening) for mt in materials if isinstance(mt, J2)), default=1)
+    hard_eps = np.zeros((M, rows))
+    hard_sig = np.zeros((M, rows))
+    hard_n = np.ones(M, dtype=np.int64)
+    hard_final = np.zeros(M)
+    for k, mt in enumerate(materials):
+        if isinstance(mt, J2):
+            e_, s_ = mt.table()
+            hard_eps[k, :e_.size], hard_sig[k, :s_.size] = e_, s_
+            hard_n[k], hard_final[k] = e_.size, mt.final_slope
+
+    d = X[tets[:, 1:]] - X[tets[:, :1]]  # (m, 3 edges, 3 coords)
+    D = np.transpose(d, (0, 2, 1))  # columns are edges
+    volume0 = np.linalg.det(D) / 6.0
+    has_elastic = any(g.model == "elastic" for g in groups)
+    dref_inv = np.ascontiguousarray(np.linalg.inv(D).reshape(m, 9)) if has_elastic else np.zeros((0, 9))
+
+    rho0 = np.array([materials[k].density for k in range(M)])[elem_mat]
+    b1, b2 = (float(b) for b in bulk_viscosity)
+    if b1 < 0 or b2 < 0:
+        raise InputError("solver.bulk_viscosity", "coefficients must be non-negative", "Abaqus default: [0.06, 1.2]")
+    dt_ref = reference_increments(X, tets, volume0, rho0, mat_K[elem_mat], mat_mu[elem_mat], b1)
+    scale = np.ones(m)
+    for i, part in zip(order, model_parts):
+        spec = parts[i].mass_scaling if parts[i].mass_scaling is not None else mass_scaling
+        sl = slice(part.elem_start, part.elem_stop)
+        scale[sl] = _mass_scale(spec, dt_ref[sl], dt_safety, f"part.{part.name}.mass_scaling")
+    elem_rho = rho0 * scale
+
+    node_ptr, node_elems, node_local = _node_element_csr(tets, n)
+    node_volume0 = np.bincount(tets.ravel(), weights=np.repeat(volume0, 4), minlength=n)
+    mass_unscaled = np.bincount(tets.ravel(), weights=np.repeat(rho0 * volume0 / 4.0, 4), minlength=n)
+    mass = np.bincount(tets.ravel(), weights=np.repeat(elem_rho * volume0 / 4.0, 4), minlength=n)
+    for part in model_parts:
+        sl = slice(part.node_start, part.node_stop)
+        part.mass = float(mass[sl].sum())
+        part.added_mass = float(mass[sl].sum() - mass_unscaled[sl].sum())
+    node_K = mat_K[elem_mat[node_elems[node_ptr[:-1]]]]
+    return Model(X=X, tets=tets, parts=model_parts, groups=groups, materials=materials, elem_part=elem_part,
+                 node_part=node_part, elem_mat=elem_mat, volume0=np.ascontiguousarray(volume0),
+                 dref_inv=dref_inv, elem_rho=elem_rho, mass=mass, mass_unscaled=mass_unscaled,
+                 inv_mass=1.0 / mass, node_ptr=node_ptr, node_elems=node_elems, node_local=node_local,
+                 node_volume0=node_volume0, node_K=np.ascontiguousarray(node_K), mat_K=mat_K, mat_mu=mat_mu,
+                 hard_eps=hard_eps, hard_sig=hard_sig, hard_n=hard_n, hard_final=hard_final,
+                 initial_velocity=initial_velocity, bulk_viscosity=(b1, b2))
+
+
+def _mass_scale(spec, dt_e, safety, field_name) -> np.ndarray:
+    if not spec:
+        return np.ones_like(dt_e)
+    unknown = set(spec) - {"factor", "target_dt"}
+    if unknown or len(spec) != 1:
+        raise InputError(field_name, f"expected exactly one of 'factor' or 'target_dt', got {sorted(spec)}",
+                         "e.g. mass_scaling = { target_dt = 2.0e-8 }")
+    if "factor" in spec:
+        f = float(spec["factor"])
+        if not f >= 1.0:
+            raise InputError(field_name + ".factor", f"must be >= 1, got {f}")
+        return np.full_like(dt_e, f)
+    target = float(spec["target_dt"])
+    if not target > 0:
+        raise InputError(field_name + ".target_dt", f"must be a positive time (s), got {target}")
+    return np.maximum(1.0, (target / (safety * dt_e)) ** 2)
+
+
+def _node_element_csr(tets: np.ndarray, n: int):
+    flat = tets.ravel()
+    order = np.argsort(flat, kind="stable")
+    counts = np.bincount(flat, minlength=n)
+    if np.any(counts == 0):
+        raise InputError("mesh", "a node belongs to no element")
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=ptr[1:])
+    elems = (order // 4).astype(np.int64)
+    local = (order % 4).astype(np.int64)
+    return ptr, np.ascontiguousarray(elems), np.ascontiguousarray(local)
+
+
+def new_state(model: Model) -> State:
+    """A state at rest in the reference configuration (initial velocities applied)."""
+    n, m = model.n_nodes, model.n_elements
+    any_anp = any(g.nodal_pressure for g in model.groups)
+    statevars = []
+    for g in model.groups:
+        statevars.append(np.zeros((g.n_elements, J2.n_state)) if g.model == "j2" else None)
+    return State(x=model.X.copy(), v=model.initial_velocity.copy(), fint=np.zeros((n, 3)), force=np.zeros((n, 3)),
+                 fe=np.zeros((m, 4, 3)), elem_dt=np.zeros(m), w_int=np.zeros(n), w_visc=np.zeros(m),
+                 vol_cur=np.zeros(m if any_anp else 0), pressure=np.zeros(n if any_anp else 0), statevars=statevars)

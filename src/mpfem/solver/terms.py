@@ -1,0 +1,94 @@
+"""The force terms a scene is made of, and the internal-force term every scene has.
+
+A term has::
+
+    name: str
+    bind(model)                   allocate its buffers once, before the first step
+    stable_dt(model) -> float     the largest increment this term alone allows (math.inf: none)
+    apply(model, state)           add its nodal forces (N) to state.force at state.x, state.t;
+                                  state.v holds v(t - dt/2) and state.dt the increment just made
+    energies() -> dict            cumulative energies (mJ) it contributes, keys among
+                                  ALLWK (work done on the body), ALLCE (stored penalty energy),
+                                  ALLFD (friction dissipation)
+    record() -> dict              quantities for the history at this instant (may be empty)
+    summary() -> dict             figures for the run summary (may be empty)
+
+The solver sums the energies of all terms into ETOTAL = ALLKE + ALLIE + ALLVD + ALLFD + ALLCE
+- ALLWK, which stays constant (= the initial kinetic energy) in an exact integration.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from mpfem.solver import _kernels as K
+from mpfem.solver.model import Model, State
+
+
+class Term(Protocol):
+    name: str
+
+    def bind(self, model: Model) -> None: ...
+
+    def stable_dt(self, model: Model) -> float: ...
+
+    def apply(self, model: Model, state: State) -> None: ...
+
+    def energies(self) -> dict[str, float]: ...
+
+    def record(self) -> dict: ...
+
+    def summary(self) -> dict: ...
+
+
+class InternalForce:
+    """Element stresses and internal forces of every element group, then the node gather."""
+
+    name = "internal"
+
+    def apply(self, model: Model, state: State) -> None:
+        b1, b2 = model.bulk_viscosity
+        dt = state.dt
+        for g, sv in zip(model.groups, state.statevars):
+            p_source = 0
+            if g.nodal_pressure:
+                K.element_volumes(g.elem_start, g.elem_stop, model.tets, state.x, state.vol_cur)
+                K.nodal_pressures(g.node_start, g.node_stop, model.node_ptr, model.node_elems, state.vol_cur,
+                                  model.node_volume0, model.node_K, state.pressure)
+                p_source = 1
+            if g.model == "j2":
+                K.j2_forces(g.elem_start, g.elem_stop, model.tets, state.x, state.v, dt, model.volume0,
+                            model.elem_mat, model.mat_K, model.mat_mu, model.hard_eps, model.hard_sig,
+                            model.hard_n, model.hard_final, model.elem_rho, b1, b2, p_source, state.pressure,
+                            sv, state.fe, state.elem_dt, state.w_visc)
+            else:
+                K.elastic_forces(g.elem_start, g.elem_stop, model.tets, state.x, state.v, dt, model.volume0,
+                                 model.dref_inv, model.elem_mat, model.mat_K, model.mat_mu, model.elem_rho,
+                                 b1, b2, p_source, state.pressure, state.fe, state.elem_dt, state.w_visc)
+        K.gather_internal(model.node_ptr, model.node_elems, model.node_local, state.fe, state.v, dt,
+                          state.fint, state.force, state.w_int)
+
+    def stable_dt(self, state: State) -> tuple[float, int, int]:
+        """(smallest element increment, its element, first invalid element or -1)."""
+        return K.min_increment(state.elem_dt)
+
+
+def combine_increments(dt_elements: float, dt_terms: list[float]) -> float:
+    """Stable increment of elements and penalty springs together (s).
+
+    A node in contact oscillates under its elements and its penalty spring at once,
+    omega^2 = omega_e^2 + k / m; with omega = 2 / dt this gives 1/dt^2 = 1/dt_e^2 + 1/dt_c^2
+    for the most critical spring (a conservative bound: the two minima need not coincide).
+    """
+    inv2 = 1.0 / dt_elements**2
+    worst = min(dt_terms, default=math.inf)
+    if math.isfinite(worst):
+        inv2 += 1.0 / worst**2
+    return 1.0 / math.sqrt(inv2)
+
+
+def kinetic_energy(mass: np.ndarray, v: np.ndarray) -> float:
+    return 0.5 * float(np.dot(mass, np.einsum("ij,ij->i", v, v)))
