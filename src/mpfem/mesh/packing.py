@@ -46,9 +46,6 @@ FIRST_STEP = 0.02
 MIN_STEP = 2e-4
 MAX_SWEEPS = 200
 OVERPUSH = 0.05
-#: Shaking of a jammed packing: rounds, and random displacement per round (relative to the radius).
-DEFAULT_SHAKES = 20
-SHAKE = 0.05
 #: Random sequential addition: attempts per granule before giving up.
 RSA_ATTEMPTS = 10000
 
@@ -140,7 +137,7 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
                    roughness: float = DEFAULT_ROUGHNESS, box=None,
                    target_density: float = DEFAULT_TARGET_DENSITY, wall_gap: float = DEFAULT_WALL_GAP,
                    particle_gap: float = DEFAULT_PARTICLE_GAP, subdivisions: int = DEFAULT_SUBDIVISIONS,
-                   aspect=(1.0, 1.0, 1.0), max_aspect: float = DEFAULT_MAX_ASPECT, shakes: int = DEFAULT_SHAKES,
+                   aspect=(1.0, 1.0, 1.0), max_aspect: float = DEFAULT_MAX_ASPECT,
                    seed: int = 0) -> GeneratedPacking:
     """A dense random packing of ``n`` granules (see the module docstring).
 
@@ -185,7 +182,7 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
     start = np.maximum(start, 2.0 * (bound.max() + wall_gap) * 1.01)
     box_min = np.zeros(3)
     c = _rsa(rng, start, bound, lo_ext, hi_ext, wall_gap, particle_gap)
-    edges, jammed, shakes_left = start.copy(), False, int(shakes)
+    edges, jammed = start.copy(), False
     # Isotropic steps first, then one axis at a time (the box edges adapt to the arrangement,
     # within ``max_aspect`` of each other): each axis keeps its own step, halved when it fails.
     steps = np.full(3, FIRST_STEP)
@@ -210,18 +207,8 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
         if box is None and solid / edges.prod() >= target_density:
             break
         if not progressed and np.all(steps < MIN_STEP):
-            # Jammed: shake (random moves of SHAKE * mean radius, then relax in the same box) and
-            # compress again, up to ``shakes`` times; keep the shaken state only if it is valid.
-            if shakes_left == 0:
-                jammed = True
-                break
-            shakes_left -= 1
-            kicked = c + rng.normal(scale=SHAKE * radius, size=c.shape)
-            kicked, ok = _relax(kicked, rel, bound, lo_ext, hi_ext, box_min, edges, particle_gap, wall_gap,
-                                MAX_SWEEPS)
-            if ok:
-                c = kicked
-            steps[:] = FIRST_STEP / 4
+            jammed = True
+            break
     if box is not None and np.any(edges > target * (1 + 1e-12)):
         raise InputError("box", f"the {n} granules jam at relative density {solid / edges.prod():.3f} "
                          f"in a box of {np.round(edges, 3).tolist()} mm, before reaching {target.tolist()} mm",
@@ -265,3 +252,24 @@ def overlaps(packing: GeneratedPacking) -> np.ndarray:
     rel = np.stack([v - c[k] for k, (v, _) in enumerate(packing.surfaces)])
     bound = np.linalg.norm(rel, axis=2).max(axis=1)
     return _pair_overlaps(c, rel, bound, 0.0)[2]
+
+
+def mesh_packing(generated: GeneratedPacking, size: float | None = None, *, workers: int | None = None,
+                 source: str = ""):
+    """Tet-mesh every granule of ``generated`` (surface triangles kept, so non-overlap carries
+    over exactly) and return a ``Packing`` (see ``mpfem.mesh.packing_io``).
+
+    ``size`` (mm) caps the interior element size; default: the mean surface edge length.
+    """
+    from mpfem.mesh.meshing import mesh_surfaces
+    from mpfem.mesh.packing_io import Packing, Particle
+
+    if size is None:
+        v, f = generated.surfaces[0]
+        e = v[f[:, [1, 2, 0]]] - v[f]
+        size = float(np.linalg.norm(e, axis=2).mean())
+    meshed = mesh_surfaces(generated.surfaces, size, remesh=False, workers=workers)
+    particles = [Particle.from_mesh(k, m.mesh, surface=generated.surfaces[k]) for k, m in enumerate(meshed)]
+    if not source:
+        source = "mpfem.mesh.packing.random_packing(" + ", ".join(f"{k}={v!r}" for k, v in generated.params.items()) + ")"
+    return Packing(generated.box_min, generated.box_max, particles, None, source), meshed
