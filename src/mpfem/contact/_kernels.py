@@ -1,0 +1,340 @@
+"""Narrow-phase kernels of particle-particle contact (numba). Arrays and floats only.
+
+Conventions
+-----------
+x, v            (n, 3) positions at t (mm) and velocities at t - dt/2 (mm/s), so that the last
+                position increment is dx = dt v
+tris            (k, 3) int64 outward surface triangles of the contacting parts (master facets)
+slaves          (s,) int64 surface nodes of the contacting parts (slave nodes)
+cand_ptr/tri    CSR slave -> candidate master triangles, built by the broad phase
+k_tri           (k,) penalty stiffness of each master facet, N/mm
+k_node          (s,) penalty stiffness of each slave node (the largest of its own facets'); a pair
+                uses k = min(k_tri[t], k_node[i]), so that the spring is bounded by both sides' own
+                mesh (LS-DYNA's SOFT=0 rule) and the stable increment has a local bound
+
+Closest point (Ericson, Real-Time Collision Detection, 5.1.5): the point c of triangle
+(a, b, c) nearest to the slave node p, with barycentric weights w (sum 1, all >= 0) and the
+Voronoi region: 0 face, 1..3 edges, 4..6 vertices. The weights are continuous in p across
+region boundaries.
+
+Gap and contact normal of a slave node p with closest point c on a facet of unit outward normal
+n_f, d = p - c::
+
+    face region:          g = d . n_f,                  n = n_f
+    edge/vertex region:   g = sign(d . n_f) |d|,        n = sign(d . n_f) d / |d|
+
+At a face/edge boundary d is parallel to n_f, so g and n are continuous there: a node sliding
+over a convex edge sees its normal turn smoothly from one facet's normal to the next. Each slave
+node keeps only its nearest candidate facet (smallest |d|, ties to the lower candidate index),
+so it is never pushed twice by two adjacent facets.
+
+Forces (g < 0, penetration): on the slave node f = k (-g) n + f_t; on the master facet's nodes
+-w_i f. The reactions sum to -f exactly (sum w_i = 1), so contact conserves linear momentum to
+round-off; the normal force acts along p - c and so conserves angular momentum too.
+
+Coulomb friction with elastic stick, tangential penalty k_t = k, force f_t carried per slave
+node (the slip history)::
+
+    du      = dx_p - sum_i w_i dx_i                    relative increment (mm)
+    f_t^old <- |f_t^old| P_n f_t^old / |P_n f_t^old|   transported into the current tangent plane
+    f_trial = f_t^old - k P_n du,                       P_n = I - n n
+    limit   = mu k (-g), capped at tau_max A_s if tau_max is set (A_s: tributary area, mm^2)
+    |f_trial| <= limit: stick,  f_t = f_trial
+    else:               slip,   f_t = limit f_trial / |f_trial|,
+                                dissipation += limit (|f_trial| - limit) / k  (mJ, >= 0)
+
+f_t is reset to zero when the node leaves contact (g >= 0) or its master facet moves to another
+part; sliding across facets of the same part carries it over (transported as above).
+
+Stored energy (ALLCE) of an active pair: k g^2 / 2 + |f_t|^2 / (2 k).
+
+Determinism: the per-slave kernels are slave-parallel and write only their own slot of the
+pair buffers (p_tri, p_w, p_f, p_g, p_e, p_d); ``scatter`` adds the buffers to the nodal
+forces and sums the energies serially in slave order, so a run gives the same bits on any
+number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+from numba import prange
+
+
+@nb.njit(cache=True, inline="always")
+def closest_point(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Closest point of triangle abc to p: returns (wa, wb, wc, region)."""
+    abx = bx - ax
+    aby = by - ay
+    abz = bz - az
+    acx = cx - ax
+    acy = cy - ay
+    acz = cz - az
+    apx = px - ax
+    apy = py - ay
+    apz = pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return 1.0, 0.0, 0.0, 4
+    bpx = px - bx
+    bpy = py - by
+    bpz = pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return 0.0, 1.0, 0.0, 5
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        t = d1 / (d1 - d3)
+        return 1.0 - t, t, 0.0, 1
+    cpx = px - cx
+    cpy = py - cy
+    cpz = pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return 0.0, 0.0, 1.0, 6
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        t = d2 / (d2 - d6)
+        return 1.0 - t, 0.0, t, 3
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return 0.0, 1.0 - t, t, 2
+    denom = 1.0 / (va + vb + vc)
+    v_ = vb * denom
+    w_ = vc * denom
+    return 1.0 - v_ - w_, v_, w_, 0
+
+
+@nb.njit(cache=True, inline="always")
+def _nearest(i, a, x, tris, cand_ptr, cand_tri):
+    """Nearest candidate facet of slave node a: (tri, wa, wb, wc, gap, nx, ny, nz); tri -1 if none."""
+    px = x[a, 0]
+    py = x[a, 1]
+    pz = x[a, 2]
+    best = -1
+    bd2 = math.inf
+    bwa = 0.0
+    bwb = 0.0
+    bwc = 0.0
+    breg = 0
+    for q in range(cand_ptr[i], cand_ptr[i + 1]):
+        t = cand_tri[q]
+        i0 = tris[t, 0]
+        i1 = tris[t, 1]
+        i2 = tris[t, 2]
+        wa, wb, wc, reg = closest_point(px, py, pz, x[i0, 0], x[i0, 1], x[i0, 2], x[i1, 0], x[i1, 1], x[i1, 2],
+                                        x[i2, 0], x[i2, 1], x[i2, 2])
+        dx = px - (wa * x[i0, 0] + wb * x[i1, 0] + wc * x[i2, 0])
+        dy = py - (wa * x[i0, 1] + wb * x[i1, 1] + wc * x[i2, 1])
+        dz = pz - (wa * x[i0, 2] + wb * x[i1, 2] + wc * x[i2, 2])
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 < bd2:
+            bd2 = d2
+            best = t
+            bwa = wa
+            bwb = wb
+            bwc = wc
+            breg = reg
+    if best < 0:
+        return -1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    i0 = tris[best, 0]
+    i1 = tris[best, 1]
+    i2 = tris[best, 2]
+    e1x = x[i1, 0] - x[i0, 0]
+    e1y = x[i1, 1] - x[i0, 1]
+    e1z = x[i1, 2] - x[i0, 2]
+    e2x = x[i2, 0] - x[i0, 0]
+    e2y = x[i2, 1] - x[i0, 1]
+    e2z = x[i2, 2] - x[i0, 2]
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    nx /= nn
+    ny /= nn
+    nz /= nn
+    dx = px - (bwa * x[i0, 0] + bwb * x[i1, 0] + bwc * x[i2, 0])
+    dy = py - (bwa * x[i0, 1] + bwb * x[i1, 1] + bwc * x[i2, 1])
+    dz = pz - (bwa * x[i0, 2] + bwb * x[i1, 2] + bwc * x[i2, 2])
+    dn = dx * nx + dy * ny + dz * nz
+    if breg == 0:
+        return best, bwa, bwb, bwc, dn, nx, ny, nz
+    dist = math.sqrt(bd2)
+    if dist == 0.0:
+        return best, bwa, bwb, bwc, 0.0, nx, ny, nz
+    s = 1.0 if dn >= 0.0 else -1.0
+    return best, bwa, bwb, bwc, s * dist, s * dx / dist, s * dy / dist, s * dz / dist
+
+
+@nb.njit(cache=True, parallel=True)
+def pairs_frictionless(slaves, x, tris, cand_ptr, cand_tri, k_tri, k_node, p_tri, p_w, p_f, p_g, p_e):
+    """Per-slave normal penalty forces into the pair buffers (slave-parallel)."""
+    for i in prange(slaves.shape[0]):
+        a = slaves[i]
+        t, wa, wb, wc, g, nx, ny, nz = _nearest(i, a, x, tris, cand_ptr, cand_tri)
+        p_g[i] = g
+        if t < 0 or g >= 0.0:
+            p_tri[i] = -1
+            p_e[i] = 0.0
+            continue
+        k = min(k_tri[t], k_node[i])
+        fn = -k * g
+        p_tri[i] = t
+        p_w[i, 0] = wa
+        p_w[i, 1] = wb
+        p_w[i, 2] = wc
+        p_f[i, 0] = fn * nx
+        p_f[i, 1] = fn * ny
+        p_f[i, 2] = fn * nz
+        p_e[i] = 0.5 * k * g * g
+
+
+@nb.njit(cache=True, parallel=True)
+def pairs_coulomb(slaves, x, v, dt, tris, tri_part, cand_ptr, cand_tri, k_tri, k_node, mu, tau_max, area,
+                  ft, ft_part, p_tri, p_w, p_f, p_g, p_e, p_d):
+    """Per-slave penalty + Coulomb friction forces into the pair buffers (slave-parallel).
+
+    ft (s, 3), ft_part (s,): the tangential force of each slave node and the part of the master
+    facet it belongs to (-1: none); updated in place. tau_max <= 0: no shear-traction cap.
+    """
+    for i in prange(slaves.shape[0]):
+        a = slaves[i]
+        t, wa, wb, wc, g, nx, ny, nz = _nearest(i, a, x, tris, cand_ptr, cand_tri)
+        p_g[i] = g
+        if t < 0 or g >= 0.0:
+            p_tri[i] = -1
+            p_e[i] = 0.0
+            p_d[i] = 0.0
+            ft[i, 0] = 0.0
+            ft[i, 1] = 0.0
+            ft[i, 2] = 0.0
+            ft_part[i] = -1
+            continue
+        k = min(k_tri[t], k_node[i])
+        fn = -k * g
+        i0 = tris[t, 0]
+        i1 = tris[t, 1]
+        i2 = tris[t, 2]
+        dux = dt * (v[a, 0] - wa * v[i0, 0] - wb * v[i1, 0] - wc * v[i2, 0])
+        duy = dt * (v[a, 1] - wa * v[i0, 1] - wb * v[i1, 1] - wc * v[i2, 1])
+        duz = dt * (v[a, 2] - wa * v[i0, 2] - wb * v[i1, 2] - wc * v[i2, 2])
+        dun = dux * nx + duy * ny + duz * nz
+        dux -= dun * nx
+        duy -= dun * ny
+        duz -= dun * nz
+        ox = 0.0
+        oy = 0.0
+        oz = 0.0
+        if ft_part[i] == tri_part[t]:
+            ox = ft[i, 0]
+            oy = ft[i, 1]
+            oz = ft[i, 2]
+            old = math.sqrt(ox * ox + oy * oy + oz * oz)
+            on = ox * nx + oy * ny + oz * nz
+            ox -= on * nx
+            oy -= on * ny
+            oz -= on * nz
+            new = math.sqrt(ox * ox + oy * oy + oz * oz)
+            if new > 0.0:
+                r = old / new
+                ox *= r
+                oy *= r
+                oz *= r
+        tx = ox - k * dux
+        ty = oy - k * duy
+        tz = oz - k * duz
+        tmag = math.sqrt(tx * tx + ty * ty + tz * tz)
+        limit = mu * fn
+        if tau_max > 0.0:
+            cap = tau_max * area[i]
+            if cap < limit:
+                limit = cap
+        d = 0.0
+        if tmag > limit:
+            d = limit * (tmag - limit) / k
+            s = limit / tmag
+            tx *= s
+            ty *= s
+            tz *= s
+        ft[i, 0] = tx
+        ft[i, 1] = ty
+        ft[i, 2] = tz
+        ft_part[i] = tri_part[t]
+        p_tri[i] = t
+        p_w[i, 0] = wa
+        p_w[i, 1] = wb
+        p_w[i, 2] = wc
+        p_f[i, 0] = fn * nx + tx
+        p_f[i, 1] = fn * ny + ty
+        p_f[i, 2] = fn * nz + tz
+        p_e[i] = 0.5 * k * g * g + 0.5 * (tx * tx + ty * ty + tz * tz) / k
+        p_d[i] = d
+
+
+@nb.njit(cache=True)
+def scatter(slaves, tris, tri_size, p_tri, p_w, p_f, p_g, p_e, force):
+    """Add the pair forces to the nodes, serially in slave order (deterministic).
+
+    Returns (stored energy mJ, active pairs, largest penetration mm, largest penetration over
+    the master facet's mean edge length).
+    """
+    energy = 0.0
+    n_active = 0
+    pen = 0.0
+    frac = 0.0
+    for i in range(slaves.shape[0]):
+        t = p_tri[i]
+        if t < 0:
+            continue
+        a = slaves[i]
+        fx = p_f[i, 0]
+        fy = p_f[i, 1]
+        fz = p_f[i, 2]
+        force[a, 0] += fx
+        force[a, 1] += fy
+        force[a, 2] += fz
+        for j in range(3):
+            b = tris[t, j]
+            w = p_w[i, j]
+            force[b, 0] -= w * fx
+            force[b, 1] -= w * fy
+            force[b, 2] -= w * fz
+        energy += p_e[i]
+        n_active += 1
+        g = -p_g[i]
+        if g > pen:
+            pen = g
+        r = g / tri_size[t]
+        if r > frac:
+            frac = r
+    return energy, n_active, pen, frac
+
+
+@nb.njit(cache=True)
+def sum_active(p_tri, values):
+    """Serial sum of values[i] over the active pairs (p_tri[i] >= 0)."""
+    s = 0.0
+    for i in range(p_tri.shape[0]):
+        if p_tri[i] >= 0:
+            s += values[i]
+    return s
+
+
+@nb.njit(cache=True)
+def max_displacement2(nodes, x, x_ref):
+    """Largest squared displacement |x[nodes[i]] - x_ref[i]|^2 (mm^2)."""
+    m = 0.0
+    for i in range(nodes.shape[0]):
+        a = nodes[i]
+        dx = x[a, 0] - x_ref[i, 0]
+        dy = x[a, 1] - x_ref[i, 1]
+        dz = x[a, 2] - x_ref[i, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 > m:
+            m = d2
+    return m

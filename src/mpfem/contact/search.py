@@ -1,0 +1,206 @@
+"""Broad phase of particle-particle contact: a uniform grid over surface-triangle boxes.
+
+Candidate pairs (slave node s, master triangle t) are those with
+
+    part(s) != part(t),  (part(s), part(t)) allowed,  x_s inside box(t) grown by ``skin``
+
+at the positions of the last build. The list is rebuilt when some contact node has moved more
+than skin / 2 since that build. Between builds every node has moved less than skin / 2, so a
+node that touches a triangle (or penetrates it by less than the skin) was inside the triangle's
+grown box at the build: the list cannot miss a contact that starts between builds.
+
+Grid: cell edge h = the largest grown-box edge (so a box overlaps at most 2 x 2 x 2 cells),
+origin at the lower corner of all boxes; the cell count is capped (h grows) so that a stray
+node cannot blow up the memory. Each triangle is listed in every cell its box overlaps (a
+counting sort, serial, in triangle order); each slave node looks only in its own cell. The
+candidates of a slave node come out in increasing triangle order, on any number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from numba import prange
+
+from mpfem.contact._kernels import max_displacement2
+
+#: The grid holds at most this many cells per master triangle (then the cells grow).
+MAX_CELLS_PER_TRIANGLE = 8
+
+
+@nb.njit(cache=True, parallel=True)
+def triangle_boxes(tris, x, skin, boxes):
+    """boxes[t] = (xmin, ymin, zmin, xmax, ymax, zmax) of triangle t grown by skin."""
+    for t in prange(tris.shape[0]):
+        for d in range(3):
+            a = x[tris[t, 0], d]
+            b = x[tris[t, 1], d]
+            c = x[tris[t, 2], d]
+            boxes[t, d] = min(a, min(b, c)) - skin
+            boxes[t, d + 3] = max(a, max(b, c)) + skin
+
+
+@nb.njit(cache=True, inline="always")
+def _cell(v, origin, h, n):
+    i = int(math.floor((v - origin) / h))
+    if i < 0:
+        return 0
+    if i >= n:
+        return n - 1
+    return i
+
+
+@nb.njit(cache=True)
+def grid_fill(boxes, ox, oy, oz, h, nx, ny, nz):
+    """Cell -> triangle CSR (cell_ptr (nx ny nz + 1,), cell_tri), serial in triangle order."""
+    ncell = nx * ny * nz
+    counts = np.zeros(ncell + 1, dtype=np.int64)
+    for t in range(boxes.shape[0]):
+        i0 = _cell(boxes[t, 0], ox, h, nx)
+        i1 = _cell(boxes[t, 3], ox, h, nx)
+        j0 = _cell(boxes[t, 1], oy, h, ny)
+        j1 = _cell(boxes[t, 4], oy, h, ny)
+        k0 = _cell(boxes[t, 2], oz, h, nz)
+        k1 = _cell(boxes[t, 5], oz, h, nz)
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                for k in range(k0, k1 + 1):
+                    counts[(i * ny + j) * nz + k + 1] += 1
+    for c in range(ncell):
+        counts[c + 1] += counts[c]
+    cell_tri = np.empty(counts[ncell], dtype=np.int64)
+    fill = counts[:ncell].copy()
+    for t in range(boxes.shape[0]):
+        i0 = _cell(boxes[t, 0], ox, h, nx)
+        i1 = _cell(boxes[t, 3], ox, h, nx)
+        j0 = _cell(boxes[t, 1], oy, h, ny)
+        j1 = _cell(boxes[t, 4], oy, h, ny)
+        k0 = _cell(boxes[t, 2], oz, h, nz)
+        k1 = _cell(boxes[t, 5], oz, h, nz)
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                for k in range(k0, k1 + 1):
+                    c = (i * ny + j) * nz + k
+                    cell_tri[fill[c]] = t
+                    fill[c] += 1
+    return counts, cell_tri
+
+
+@nb.njit(cache=True, inline="always")
+def _accept(px, py, pz, b, t, sp, tri_part, allowed):
+    tp = tri_part[t]
+    if tp == sp or allowed[sp, tp] == 0:
+        return False
+    return (b[t, 0] <= px <= b[t, 3]) and (b[t, 1] <= py <= b[t, 4]) and (b[t, 2] <= pz <= b[t, 5])
+
+
+@nb.njit(cache=True, parallel=True)
+def grid_candidates(slaves, slave_part, x, boxes, tri_part, allowed, cell_ptr, cell_tri, ox, oy, oz, h,
+                    nx, ny, nz):
+    """Slave -> candidate triangle CSR (cand_ptr (s + 1,), cand_tri), slave-parallel, two passes."""
+    s = slaves.shape[0]
+    count = np.zeros(s + 1, dtype=np.int64)
+    for i in prange(s):
+        a = slaves[i]
+        px = x[a, 0]
+        py = x[a, 1]
+        pz = x[a, 2]
+        c = (_cell(px, ox, h, nx) * ny + _cell(py, oy, h, ny)) * nz + _cell(pz, oz, h, nz)
+        n = 0
+        for q in range(cell_ptr[c], cell_ptr[c + 1]):
+            if _accept(px, py, pz, boxes, cell_tri[q], slave_part[i], tri_part, allowed):
+                n += 1
+        count[i + 1] = n
+    for i in range(s):
+        count[i + 1] += count[i]
+    cand = np.empty(count[s], dtype=np.int64)
+    for i in prange(s):
+        a = slaves[i]
+        px = x[a, 0]
+        py = x[a, 1]
+        pz = x[a, 2]
+        c = (_cell(px, ox, h, nx) * ny + _cell(py, oy, h, ny)) * nz + _cell(pz, oz, h, nz)
+        w = count[i]
+        for q in range(cell_ptr[c], cell_ptr[c + 1]):
+            t = cell_tri[q]
+            if _accept(px, py, pz, boxes, t, slave_part[i], tri_part, allowed):
+                cand[w] = t
+                w += 1
+    return count, cand
+
+
+def grid_shape(boxes: np.ndarray, max_cells: int) -> tuple[np.ndarray, float, tuple[int, int, int]]:
+    """(origin (3,), cell edge h, (nx, ny, nz)) of the grid over the boxes."""
+    lo = boxes[:, :3].min(axis=0)
+    hi = boxes[:, 3:].max(axis=0)
+    h = float(np.max(boxes[:, 3:] - boxes[:, :3]))
+    span = np.maximum(hi - lo, h)
+    dims = np.maximum(np.ceil(span / h).astype(np.int64), 1)
+    total = float(np.prod(dims.astype(np.float64)))
+    if total > max_cells:
+        h *= (total / max_cells) ** (1.0 / 3.0) * (1.0 + 1e-12)
+        dims = np.maximum(np.ceil(span / h).astype(np.int64), 1)
+    return lo, h, (int(dims[0]), int(dims[1]), int(dims[2]))
+
+
+class BroadPhase:
+    """Candidate (slave node, master triangle) pairs on a uniform grid; see the module docstring.
+
+    tris (k, 3), tri_part (k,): master triangles and their parts; slaves (s,), slave_part (s,):
+    slave nodes and their parts; allowed (P, P) int8: which part pairs may touch (symmetric);
+    skin (mm). After ``build(x)``: ``cand_ptr`` (s + 1,), ``cand_tri`` (nnz,).
+    """
+
+    def __init__(self, tris, tri_part, slaves, slave_part, allowed, skin: float):
+        self.tris = np.ascontiguousarray(tris, dtype=np.int64)
+        self.tri_part = np.ascontiguousarray(tri_part, dtype=np.int64)
+        self.slaves = np.ascontiguousarray(slaves, dtype=np.int64)
+        self.slave_part = np.ascontiguousarray(slave_part, dtype=np.int64)
+        self.allowed = np.ascontiguousarray(allowed, dtype=np.int8)
+        self.skin = float(skin)
+        self.boxes = np.empty((self.tris.shape[0], 6))
+        self.x_ref = np.empty((self.slaves.shape[0], 3))
+        self.cand_ptr = np.zeros(self.slaves.shape[0] + 1, dtype=np.int64)
+        self.cand_tri = np.zeros(0, dtype=np.int64)
+        self.n_builds = 0
+        self._limit2 = (0.5 * self.skin) ** 2
+        self._max_cells = max(MAX_CELLS_PER_TRIANGLE * self.tris.shape[0], 64)
+
+    def build(self, x: np.ndarray) -> None:
+        if self.tris.shape[0] == 0 or self.slaves.shape[0] == 0:
+            return
+        triangle_boxes(self.tris, x, self.skin, self.boxes)
+        lo, h, (nx, ny, nz) = grid_shape(self.boxes, self._max_cells)
+        cell_ptr, cell_tri = grid_fill(self.boxes, lo[0], lo[1], lo[2], h, nx, ny, nz)
+        self.cand_ptr, self.cand_tri = grid_candidates(self.slaves, self.slave_part, x, self.boxes, self.tri_part,
+                                                       self.allowed, cell_ptr, cell_tri, lo[0], lo[1], lo[2], h,
+                                                       nx, ny, nz)
+        # every contact node is a slave node (slaves = the nodes of the master triangles)
+        self.x_ref[:] = x[self.slaves]
+        self.n_builds += 1
+
+    def update(self, x: np.ndarray) -> bool:
+        """Rebuild if some node moved more than skin / 2 since the last build; True if rebuilt."""
+        if self.n_builds == 0 or max_displacement2(self.slaves, x, self.x_ref) > self._limit2:
+            self.build(x)
+            return True
+        return False
+
+    @property
+    def n_candidates(self) -> int:
+        return int(self.cand_tri.shape[0])
+
+
+def brute_force_candidates(tris, tri_part, slaves, slave_part, allowed, skin, x) -> list[set]:
+    """The candidate sets by testing every (slave, triangle) pair (reference for the tests)."""
+    p = x[tris]
+    lo = p.min(axis=1) - skin
+    hi = p.max(axis=1) + skin
+    out = []
+    for s, sp in zip(slaves, slave_part):
+        inside = np.all((lo <= x[s]) & (x[s] <= hi), axis=1)
+        ok = inside & (tri_part != sp) & (allowed[sp, tri_part] != 0)
+        out.append(set(np.flatnonzero(ok).tolist()))
+    return out
