@@ -35,11 +35,12 @@ It is homogeneous of degree two in (A, B, C), so as Ω̄ → 0 (A → a₁Ω̄^�
 
 .. math:: 3a_1^2R - 2b_1^2 + c_1 R\sqrt{4b_1^2 + 9a_1^2} = 0 .
 
-The thesis prints ``− c₁R√(…)``; that sign belongs to the other root, the point with
-:math:`T_h < C` where the normal has :math:`E_v < 0` (dilatant), which is not closed-die
-compaction. With the thesis's b₁ = 6.7, c₁ = 1.097, R = 1.2 the corrected relation gives
-a₁ = 4.26 (the printed one would give 5.73; the thesis states 4.5, which corresponds to R = 1.10
-in the corrected relation). A Cauchy radial/axial ratio of 1/3 gives exactly R = 1.2 (T = JΣ
+The thesis prints ``− c₁R√(…)``: that is this relation with c₁ replaced by −c₁, i.e. the one
+for an ellipse centred at −C on the tensile side, which is what mixing a tension-positive
+hydrostatic stress with a centre C > 0 on the compressive side gives. With the thesis's
+b₁ = 6.7, c₁ = 1.097, R = 1.2 the corrected relation gives a₁ = 4.26 and the printed one 5.73;
+the thesis states a₁ = 4.5, which satisfies neither (the corrected relation with a₁ = 4.5 gives
+R = 1.10, the printed one R = 2.25). A Cauchy radial/axial ratio of 1/3 gives exactly R = 1.2 (T = JΣ
 scales both stresses alike). The relation is solved for a₁ in closed form (a quadratic in
 :math:`w = \sqrt{4b_1^2 + 9a_1^2}`), which needs :math:`b_1 > R c_1`.
 
@@ -392,22 +393,24 @@ def load_cocks_sinka_data(path, columns: Mapping[str, str] | None = None,
 
     density = table.numeric(cols["density"])[0] if table.has(cols["density"]) else None
     for name in dict.fromkeys(names.tolist()):
-        idx = [i for i in range(n) if names[i] == name and usable[i]]
+        # every row of the path whose work is a number takes part, usable for the fit or not
+        idx = [i for i in range(n) if names[i] == name and np.isfinite(values["cwd"][i])]
         for prev, i in zip(idx, idx[1:]):
             if values["cwd"][i] <= values["cwd"][prev]:
                 flag(i, (cols["cwd"],), f"{cols['cwd']} {values['cwd'][i]} does not increase along path "
-                     f"{name!r} (previous row, line {lines[prev]}: {values['cwd'][prev]})", True)
+                     f"{name!r} (previous row, line {lines[prev]}: {values['cwd'][prev]})", bool(usable[i]))
             if table.has(cols["level"]) and level[i] <= level[prev]:
-                flag(i, (cols["level"],), f"{cols['level']} {level[i]:g} does not increase along path {name!r}", True)
+                flag(i, (cols["level"],), f"{cols['level']} {level[i]:g} does not increase along path {name!r}",
+                     bool(usable[i]))
             if density is not None and np.isfinite(density[i]) and np.isfinite(density[prev]) \
                     and density[i] < density[prev]:
                 flag(i, (cols["density"],), f"density {density[i]} decreases along path {name!r} "
-                     f"(previous {density[prev]})", True)
+                     f"(previous {density[prev]})", bool(usable[i]))
         if table.has(cols["level"]):
             for i in idx:
                 if level[i] > 0 and abs(values["cwd"][i] - level[i]) > LEVEL_MATCH_RTOL * level[i]:
                     flag(i, (cols["cwd"], cols["level"]), f"{cols['cwd']} {values['cwd'][i]} is more than "
-                         f"{LEVEL_MATCH_RTOL:.0%} from its level {level[i]:g}", True)
+                         f"{LEVEL_MATCH_RTOL:.0%} from its level {level[i]:g}", bool(usable[i]))
 
     jrho = _jrho_check(table, cols, values, density, usable, lines, names, jrho_rtol, initial_density)
     suspects.extend(jrho[0])

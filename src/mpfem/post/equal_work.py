@@ -25,26 +25,34 @@ from mpfem.post.table import Table, read_table, write_table
 EQUAL_WORK_COLUMNS = ("cwd_level", "test", "cwd", "density", "T_ke", "T_kh", "sigma_e", "sigma_h")
 #: 1 t/mm³ = 1e3 kg / 1e-9 m³ = 1e12 kg/m³.
 KG_PER_M3_PER_T_PER_MM3 = 1.0e12
+#: ``nearest`` accepts an end sample this close to a level outside a path's range (fraction).
+NEAREST_RTOL = 0.05
 #: Sampling methods of :func:`equal_work_table`.
 METHODS = ("linear", "nearest")
 
 _REQUIRED = ("complementary_work", "T_e", "T_h", "relative_density")
 
 
-def _sample(measures: Mapping[str, np.ndarray], name: str, level: float, method: str):
+def _sample(measures: Mapping[str, np.ndarray], level: float, method: str, nearest_rtol: float):
     w = np.asarray(measures["complementary_work"], dtype=float)
     reached = np.nonzero(w >= level)[0]
-    if reached.size == 0 or level < w[0]:
-        return None
-    k = int(reached[0])
-    if k == 0 or w[k] == level:
-        i, j, t = k, k, 0.0
+    if method == "nearest":
+        # the nearer of the two samples around the first crossing, or an end sample close enough
+        k = int(reached[0]) if reached.size else w.size
+        candidates = [c for c in (k - 1, k) if 0 <= c < w.size]
+        i = min(candidates, key=lambda c: abs(w[c] - level))
+        if (reached.size == 0 or k == 0) and abs(w[i] - level) > nearest_rtol * abs(level):
+            return None
+        j, t = i, 0.0
     else:
-        i, j = k - 1, k
-        t = (level - w[i]) / (w[j] - w[i])
-        if method == "nearest":
-            i = j = (j if t >= 0.5 else i)
-            t = 0.0
+        if reached.size == 0 or level < w[0]:
+            return None
+        k = int(reached[0])
+        if k == 0 or w[k] == level:
+            i, j, t = k, k, 0.0
+        else:
+            i, j = k - 1, k
+            t = (level - w[i]) / (w[j] - w[i])
 
     def value(key):
         a = np.asarray(measures[key], dtype=float)
@@ -66,7 +74,8 @@ def _sample(measures: Mapping[str, np.ndarray], name: str, level: float, method:
 
 
 def equal_work_table(paths: Mapping[str, Mapping[str, np.ndarray]], levels: Sequence[float],
-                     solid_density: float, method: str = "linear") -> list[dict]:
+                     solid_density: float, method: str = "linear",
+                     nearest_rtol: float = NEAREST_RTOL) -> list[dict]:
     """Sample each path at the complementary-work levels ``levels`` (MJ/m³).
 
     Parameters
@@ -84,6 +93,10 @@ def equal_work_table(paths: Mapping[str, Mapping[str, np.ndarray]], levels: Sequ
         ``linear`` interpolates linearly between the two samples around the first crossing of a
         level (``cwd`` equals the level); ``nearest`` takes the nearer of those two samples, as
         the thesis did with its output frames (``cwd`` is that sample's value).
+    nearest_rtol : float
+        With ``nearest``, a level before the first or after the last sample of a path still
+        takes that end sample if it lies within this fraction of the level (a published table
+        whose first row sits just above the level, for instance).
 
     Returns
     -------
@@ -104,7 +117,7 @@ def equal_work_table(paths: Mapping[str, Mapping[str, np.ndarray]], levels: Sequ
     rows = []
     for level in levels:
         for name, m in paths.items():
-            s = _sample(m, name, float(level), method)
+            s = _sample(m, float(level), method, nearest_rtol)
             if s is None:
                 continue
             rows.append({
