@@ -10,6 +10,7 @@ from mpfem.errors import InputError
 from mpfem.fit import (THESIS_PARAMETERS, CocksSinkaParameters, a1_from_closed_die, closed_die_ratio,
                        closed_die_relation, cocks_sinka_data, evaluate_cocks_sinka, fit_cocks_sinka,
                        fit_cocks_sinka_levels, load_cocks_sinka_data)
+from mpfem.fit import closed_die_check, summarise_suspects
 from mpfem.fit.cocks_sinka import printed_closed_die_relation
 
 THESIS_TABLE = Path(__file__).resolve().parents[3] / "shared" / "data" / "thesis_appendix_kirchhoff.csv"
@@ -209,3 +210,26 @@ def test_plot_writes_a_png_of_the_expected_size(tmp_path):
     assert header[:8] == b"\x89PNG\r\n\x1a\n"
     width, height = int.from_bytes(header[16:20], "big"), int.from_bytes(header[20:24], "big")
     assert (width, height) == (round(2 * PANEL_SIZE_IN[0] * DPI), round(PANEL_SIZE_IN[1] * DPI))
+
+
+def test_suspect_summary_separates_systematic_columns_from_single_typos():
+    data = load_cocks_sinka_data(THESIS_TABLE)
+    summary = {(g["test"], tuple(g["columns"])): g for g in summarise_suspects(data)}
+    # every SR -1/6 sigma_h disagrees with T_kh/J (28-42 % low): a column of that path, not a typo
+    assert summary[("SR -1/6", ("T_kh", "sigma_h"))]["systematic"]
+    assert summary[("SR -1/6", ("T_kh", "sigma_h"))]["n"] == 11
+    # the Iso hydrostatic pair fails once, at the 889.68 typo
+    assert summary[("Iso", ("T_kh", "sigma_h"))]["lines"] == [64]
+    assert not summary[("Iso", ("T_kh", "sigma_h"))]["systematic"]
+
+
+def test_closed_die_path_of_the_thesis_data_is_close_to_normal_to_the_fitted_contours():
+    # Deformation theory: closed-die strain (E_r = 0) is normal to the contour. The fitted contours
+    # predict the closed-die T_e/T_h (1.49 ... 1.86) within 6 % RMS of the MPFEM values
+    # (1.65 ... 1.78, measured 4.6 %); the printed parameters predict 0.08 ... and miss by ~98 %.
+    data = load_cocks_sinka_data(THESIS_TABLE)
+    params, _ = fit_cocks_sinka(data)
+    check = closed_die_check(params, data)
+    assert check["rms_relative_difference"] < 0.06
+    assert closed_die_check(THESIS_PARAMETERS, data)["rms_relative_difference"] > 0.9
+    assert closed_die_check(params, data, path="no such path") is None

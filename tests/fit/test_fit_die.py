@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import quad
 
 from mpfem.errors import InputError
-from mpfem.fit import (analyse_die, diametrical_strength, dpc_cap, dpc_shear_line, janssen_walker_mean,
+from mpfem.fit import (analyse_die, diametrical_strength, dpc_cap, dpc_hardening, dpc_shear_line, janssen_walker_mean,
                        uniaxial_strength, volumetric_plastic_strain)
 
 D, H0 = 10.5, 13.5                # mm: instrumented die diameter and fill height (thesis §4.1.2)
@@ -78,6 +78,22 @@ def test_dpc_cap_from_closed_die_points_recovers_eccentricity_and_pb(alpha):
     np.testing.assert_allclose(cap["p_b"], pa_true + R_true * (d + pa_true * tb), rtol=1e-10)
     fixed = dpc_cap(p, q, d, tb, eccentricity=R_true, alpha=alpha)
     np.testing.assert_allclose(fixed["p_a"], pa_true, rtol=1e-10)
+
+
+def test_dpc_hardening_from_a_reduced_die_test_returns_pb_against_log_density():
+    # Frictionless die whose (p, q) points are closed-die cap points of a known cap.
+    d, tb, R_true = 3.0, 1.2, 0.8
+    pa = np.array([10.0, 30.0, 60.0])
+    p, q = cap_point_closed_die(R_true, pa, d, tb)
+    sigma_r = p - q / 3                          # axial a = p + 2q/3, radial r = p - q/3
+    sigma_a = p + 2 * q / 3
+    disp = np.array([2.0, 4.0, 6.0])
+    die = analyse_die(disp, sigma_a * AREA, sigma_a * AREA, sigma_r, D, H0, MASS, solid_density=1.48e-9)
+    rho_in = MASS / (AREA * H0) / 1.48e-9
+    out = dpc_hardening(die, d, tb, rho_in)
+    np.testing.assert_allclose(out["R"], R_true, rtol=1e-10)
+    np.testing.assert_allclose(out["p_b"], pa + R_true * (d + pa * tb), rtol=1e-10)
+    np.testing.assert_allclose(out["eps_v_p"], np.log(H0 / (H0 - disp)), rtol=1e-12)
 
 
 def test_volumetric_plastic_strain_is_log_density_ratio():

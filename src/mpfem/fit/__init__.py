@@ -16,9 +16,10 @@ from mpfem.fit.calibrate import (BREAK_DROP_FRACTION, BreakageResult, Compliance
                                  hertz_force, hertz_peak_pressure)
 from mpfem.fit.cocks_sinka import (THESIS_PARAMETERS, CocksSinkaData, CocksSinkaParameters, FitReport,
                                    LevelFit, SuspectRow, a1_from_closed_die, closed_die_ratio,
-                                   closed_die_relation, cocks_sinka_data, evaluate_cocks_sinka,
-                                   fit_cocks_sinka, fit_cocks_sinka_levels, load_cocks_sinka_data)
-from mpfem.fit.die import (analyse_die, diametrical_strength, dpc_cap, dpc_shear_line,
+                                   closed_die_check, closed_die_relation, cocks_sinka_data, evaluate_cocks_sinka,
+                                   fit_cocks_sinka, fit_cocks_sinka_levels, load_cocks_sinka_data,
+                                   summarise_suspects)
+from mpfem.fit.die import (analyse_die, diametrical_strength, dpc_cap, dpc_hardening, dpc_shear_line,
                            janssen_walker_mean, uniaxial_strength, volumetric_plastic_strain)
 
 __all__ = [
@@ -26,8 +27,9 @@ __all__ = [
     "breakage_strength", "effective_modulus", "find_break", "fit_compliance", "fit_hertz",
     "hertz_approach", "hertz_contact_radius", "hertz_force", "hertz_peak_pressure",
     "THESIS_PARAMETERS", "CocksSinkaData", "CocksSinkaParameters", "FitReport", "LevelFit", "SuspectRow",
-    "a1_from_closed_die", "closed_die_ratio", "closed_die_relation", "cocks_sinka_data",
+    "a1_from_closed_die", "closed_die_check", "closed_die_ratio", "closed_die_relation", "cocks_sinka_data",
     "evaluate_cocks_sinka", "fit_cocks_sinka", "fit_cocks_sinka_levels", "load_cocks_sinka_data",
-    "analyse_die", "diametrical_strength", "dpc_cap", "dpc_shear_line", "janssen_walker_mean",
+    "summarise_suspects",
+    "analyse_die", "diametrical_strength", "dpc_cap", "dpc_hardening", "dpc_shear_line", "janssen_walker_mean",
     "uniaxial_strength", "volumetric_plastic_strain",
 ]

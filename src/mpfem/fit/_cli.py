@@ -65,6 +65,8 @@ def register(subparsers) -> None:
                     help="fix b2/b3, the limit of B for dense material, to YIELD (MPa)")
     cs.add_argument("--evaluate", metavar="a1=..,...,c2=..",
                     help="evaluate this parameter set without fitting ('thesis' = the thesis's printed set)")
+    cs.add_argument("--jrho-tolerance", type=float, default=None, metavar="FRACTION",
+                    help="J*rho check: allowed relative miss of the initial density (default 0.02)")
     cs.add_argument("--residual", choices=("radial", "psi"), default="radial", help="what the fit minimises")
     cs.add_argument("--allow-negative-centre", action="store_true",
                     help="let c1, c2 go negative (contour centres in tension)")
@@ -192,8 +194,10 @@ def _cocks_sinka(args) -> int:
     from mpfem.post.table import parse_column_names
 
     cwd, te, th = parse_column_names(args.columns, CS_COLUMNS, "--columns")
+    kwargs = {} if args.jrho_tolerance is None else {"jrho_rtol": args.jrho_tolerance}
     data = load_cocks_sinka_data(args.data, columns={"cwd": cwd, "T_e": te, "T_h": th,
-                                                     "path": args.path_column, "level": args.level_column})
+                                                     "path": args.path_column, "level": args.level_column},
+                                 **kwargs)
     ratio, asymptote = _parse_constraints(args)
     if args.evaluate:
         params = THESIS_PARAMETERS if args.evaluate.strip().lower() == "thesis" \

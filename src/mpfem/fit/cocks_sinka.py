@@ -463,6 +463,39 @@ def _jrho_check(table, cols, values, density, usable, lines, names, rtol, rho0_g
                  f"({'given' if rho0_given is not None else 'median of all rows'}), tolerance {rtol:.0%} + rounding"]
 
 
+#: A check that fails in at least this fraction of a path's rows is reported as systematic.
+SYSTEMATIC_FRACTION = 0.5
+
+
+def summarise_suspects(data: CocksSinkaData) -> list[dict]:
+    """Group suspect rows by path and columns: ``test``, ``columns``, ``n`` flagged, ``of`` rows in
+    the path, ``lines``, and ``systematic`` (flagged in at least :data:`SYSTEMATIC_FRACTION` of the
+    path's rows: a whole column of that path disagrees, rather than one typo)."""
+    groups: dict[tuple, list[int]] = {}
+    for srow in data.suspect_rows:
+        groups.setdefault((srow.test, srow.columns), []).append(srow.line)
+    rows_per_path = {name: int(np.sum(data.path == name)) for name in data.paths}
+    out = []
+    for (test, cols), lines in groups.items():
+        of = rows_per_path.get(test, len(lines))
+        out.append({"test": test, "columns": list(cols), "n": len(lines), "of": of, "lines": lines,
+                    "systematic": len(lines) >= SYSTEMATIC_FRACTION * of and len(lines) > 1})
+    return out
+
+
+def closed_die_check(params: CocksSinkaParameters, data: CocksSinkaData, path: str = "Closed die") -> dict | None:
+    """Normality check on a closed-die path: data T_e/T_h against the ratio that normality to the
+    fitted contours predicts at the same Ω̄ (``closed_die_ratio``). None if the path is absent."""
+    m = data.path == path
+    if not m.any():
+        return None
+    data_ratio = data.T_e[m] / data.T_h[m]
+    model_ratio = np.asarray(params.closed_die_ratio(data.cwd[m]), dtype=float)
+    return {"path": path, "cwd": data.cwd[m].tolist(), "data_ratio": data_ratio.tolist(),
+            "normality_ratio": model_ratio.tolist(),
+            "rms_relative_difference": float(np.sqrt(np.mean((model_ratio / data_ratio - 1.0) ** 2)))}
+
+
 # ------------------------------------------------------------------------------------------------
 # report
 # ------------------------------------------------------------------------------------------------
@@ -514,6 +547,8 @@ class FitReport:
             "per_level": {f"{k:g}": v for k, v in self.per_level.items()},
             "outliers": self.outliers,
             "suspect_rows": [s.to_dict() for s in self.data.suspect_rows],
+            "suspect_summary": summarise_suspects(self.data),
+            "closed_die_check": closed_die_check(self.parameters, self.data),
             "constraints": self.constraints,
             "closed_die_initial_ratio": float(self.parameters.closed_die_ratio()),
             "b_asymptote": self.parameters.b_asymptote,
@@ -550,7 +585,17 @@ class FitReport:
                 out.append(f"    line {o['line']}: {o['test']} at cwd {o['cwd']:g}: r = {o['radial_error']:+.2%}")
         else:
             out.append("  outliers: none")
+        cd = closed_die_check(p, self.data)
+        if cd is not None:
+            out.append(f"  closed-die normality check: data T_e/T_h {cd['data_ratio'][0]:.3g} ... "
+                       f"{cd['data_ratio'][-1]:.3g}, normal to the contours {cd['normality_ratio'][0]:.3g} ... "
+                       f"{cd['normality_ratio'][-1]:.3g} (RMS difference {cd['rms_relative_difference']:.1%})")
         if self.data.suspect_rows:
+            out.append("  suspect-row summary:")
+            for g in summarise_suspects(self.data):
+                kind = "systematic" if g["systematic"] else "isolated"
+                out.append(f"    {g['test']}: {'/'.join(g['columns'])} in {g['n']} of {g['of']} rows ({kind}), "
+                           f"lines {', '.join(map(str, g['lines']))}")
             out.append(f"  suspect rows ({len(self.data.suspect_rows)}):")
             for s in self.data.suspect_rows:
                 used = "used" if s.used_in_fit else "NOT used"

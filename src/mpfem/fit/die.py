@@ -236,3 +236,19 @@ def dpc_cap(p, q, d, tan_beta, eccentricity=None, alpha: float = 0.0) -> dict[st
 def volumetric_plastic_strain(relative_density, initial_relative_density) -> np.ndarray:
     """ε_v^p = ln(ρ_r / ρ_in) (thesis eq. 2-27), compressive positive."""
     return np.log(np.asarray(relative_density, dtype=float) / initial_relative_density)
+
+
+def dpc_hardening(die: dict, d, tan_beta, initial_relative_density: float, eccentricity=None,
+                  alpha: float = 0.0) -> dict[str, np.ndarray]:
+    """Cap eccentricity and hydrostatic yield p_b(ε_v^p) from a reduced instrumented-die test.
+
+    ``die``: the dict of :func:`analyse_die` (needs ``p``, ``q`` and ``relative_density``, i.e.
+    call it with ``solid_density``); ``d`` (MPa), ``tan_beta``: the shear line; the initial
+    relative density ρ_in of eq. 2-27. Returns ``eps_v_p``, ``R``, ``p_a``, ``p_b`` (MPa) per
+    sample; samples with no cap through them (e.g. the first, elastic ones) are NaN.
+    """
+    if "relative_density" not in die:
+        raise InputError("die", "has no relative_density", "call analyse_die with solid_density")
+    cap = dpc_cap(die["p"], die["q"], d, tan_beta, eccentricity=eccentricity, alpha=alpha)
+    cap["eps_v_p"] = volumetric_plastic_strain(die["relative_density"], initial_relative_density)
+    return cap
