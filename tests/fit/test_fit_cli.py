@@ -104,3 +104,11 @@ def test_python_dash_m_mpfem_runs_the_fit():
                      "ModuleNotFoundError for a missing parent package): " + proc.stderr.strip().splitlines()[-1])
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["rms_radial_error"] == pytest.approx(0.590, abs=0.001)
+
+
+def test_registering_the_commands_loads_no_numerical_library():
+    # `mpfem --help` imports every command module; ours defers numpy, scipy and matplotlib.
+    code = ("import sys, argparse, mpfem.fit._cli as c; c.register(argparse.ArgumentParser().add_subparsers()); "
+            "print(','.join(m for m in ('numpy', 'scipy', 'matplotlib') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""

@@ -10,26 +10,64 @@ Cocks–Sinka ellipse (ch. 7): :class:`CocksSinkaParameters`, :func:`load_cocks_
 Fitting functions return new objects and never modify their inputs.
 """
 
-from mpfem.fit.calibrate import (BREAK_DROP_FRACTION, BreakageResult, ComplianceCurve, HertzFit,
-                                 analyse_breakage, breakage_strength, effective_modulus, find_break,
-                                 fit_compliance, fit_hertz, hertz_approach, hertz_contact_radius,
-                                 hertz_force, hertz_peak_pressure)
-from mpfem.fit.cocks_sinka import (THESIS_PARAMETERS, CocksSinkaData, CocksSinkaParameters, FitReport,
-                                   LevelFit, SuspectRow, a1_from_closed_die, closed_die_ratio,
-                                   closed_die_check, closed_die_relation, cocks_sinka_data, evaluate_cocks_sinka,
-                                   fit_cocks_sinka, fit_cocks_sinka_levels, load_cocks_sinka_data,
-                                   summarise_suspects)
-from mpfem.fit.die import (analyse_die, diametrical_strength, dpc_cap, dpc_hardening, dpc_shear_line,
-                           janssen_walker_mean, uniaxial_strength, volumetric_plastic_strain)
+# Names load on first use (PEP 562), so that ``mpfem --help``, which imports ``mpfem.fit._cli``,
+# does not pay for numpy.
+_WHERE = {
+    # mpfem.fit.calibrate
+    "BREAK_DROP_FRACTION": "calibrate",
+    "BreakageResult": "calibrate",
+    "ComplianceCurve": "calibrate",
+    "HertzFit": "calibrate",
+    "analyse_breakage": "calibrate",
+    "breakage_strength": "calibrate",
+    "effective_modulus": "calibrate",
+    "find_break": "calibrate",
+    "fit_compliance": "calibrate",
+    "fit_hertz": "calibrate",
+    "hertz_approach": "calibrate",
+    "hertz_contact_radius": "calibrate",
+    "hertz_force": "calibrate",
+    "hertz_peak_pressure": "calibrate",
+    # mpfem.fit.cocks_sinka
+    "THESIS_PARAMETERS": "cocks_sinka",
+    "CocksSinkaData": "cocks_sinka",
+    "CocksSinkaParameters": "cocks_sinka",
+    "FitReport": "cocks_sinka",
+    "LevelFit": "cocks_sinka",
+    "SuspectRow": "cocks_sinka",
+    "a1_from_closed_die": "cocks_sinka",
+    "closed_die_check": "cocks_sinka",
+    "closed_die_ratio": "cocks_sinka",
+    "closed_die_relation": "cocks_sinka",
+    "cocks_sinka_data": "cocks_sinka",
+    "evaluate_cocks_sinka": "cocks_sinka",
+    "fit_cocks_sinka": "cocks_sinka",
+    "fit_cocks_sinka_levels": "cocks_sinka",
+    "load_cocks_sinka_data": "cocks_sinka",
+    "summarise_suspects": "cocks_sinka",
+    # mpfem.fit.die
+    "analyse_die": "die",
+    "diametrical_strength": "die",
+    "dpc_cap": "die",
+    "dpc_hardening": "die",
+    "dpc_shear_line": "die",
+    "janssen_walker_mean": "die",
+    "uniaxial_strength": "die",
+    "volumetric_plastic_strain": "die",
+}
 
-__all__ = [
-    "BREAK_DROP_FRACTION", "BreakageResult", "ComplianceCurve", "HertzFit", "analyse_breakage",
-    "breakage_strength", "effective_modulus", "find_break", "fit_compliance", "fit_hertz",
-    "hertz_approach", "hertz_contact_radius", "hertz_force", "hertz_peak_pressure",
-    "THESIS_PARAMETERS", "CocksSinkaData", "CocksSinkaParameters", "FitReport", "LevelFit", "SuspectRow",
-    "a1_from_closed_die", "closed_die_check", "closed_die_ratio", "closed_die_relation", "cocks_sinka_data",
-    "evaluate_cocks_sinka", "fit_cocks_sinka", "fit_cocks_sinka_levels", "load_cocks_sinka_data",
-    "summarise_suspects",
-    "analyse_die", "diametrical_strength", "dpc_cap", "dpc_hardening", "dpc_shear_line", "janssen_walker_mean",
-    "uniaxial_strength", "volumetric_plastic_strain",
-]
+__all__ = list(_WHERE)
+
+
+def __getattr__(name):
+    if name in _WHERE:
+        import importlib
+
+        value = getattr(importlib.import_module(f"mpfem.fit.{_WHERE[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'mpfem.fit' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_WHERE))
