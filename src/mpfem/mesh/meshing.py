@@ -195,7 +195,10 @@ def mesh_surfaces(surfaces, size: float, *, remesh: bool = True, refine_contacts
         return [_mesh_job(j) for j in jobs]
     import multiprocessing
 
-    # spawn: a forked child would inherit whatever gmsh/numba state the parent holds.
+    # fork where the platform has it: workers start fast and scripts without an
+    # ``if __name__ == "__main__"`` guard work. The parent never holds an initialised gmsh session
+    # here (mesh_surface finalises its own), so the children inherit none.
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
     with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
-                             mp_context=multiprocessing.get_context("spawn")) as pool:
+                             mp_context=multiprocessing.get_context(method)) as pool:
         return list(pool.map(_mesh_job, jobs))

@@ -1,0 +1,104 @@
+"""``mpfem mesh`` and ``mpfem packing``. Heavy libraries are imported inside the handlers."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "mesh", help="STL or CT volume -> separated particles -> tet meshes + packing file",
+        description="Mesh every particle of an STL surface (one particle or a whole packing; bodies merged "
+                    "at contacts are split along their necks) or of a CT volume (.tif/.npy/.h5, array axes "
+                    "z, y, x). Writes one .vtu per particle and packing.json into --out.")
+    p.add_argument("input", help="INPUT.stl | INPUT.tif | INPUT.npy | INPUT.h5 (or a folder of .tif slices)")
+    p.add_argument("--size", type=float, default=None, help="target element size, mm (default 0.3 x median radius)")
+    p.add_argument("--faces", type=int, default=None, help="decimate each particle surface to N faces first")
+    p.add_argument("--voxel", type=float, default=None, help="voxel edge of a volume, mm")
+    p.add_argument("--downsample", type=int, default=1, help="block-average the volume by this factor first")
+    p.add_argument("--threshold", type=float, default=None, help="grey level of the particle surface (default Otsu)")
+    p.add_argument("--no-split-necks", action="store_true", help="keep STL bodies whole")
+    p.add_argument("--refine-contacts", action="store_true", help="refine the mesh near neighbouring particles")
+    p.add_argument("--workers", type=int, default=None, help="meshing processes (default min(2, cpus))")
+    p.add_argument("--out", default=None, help="output folder (default ./<input stem>-particles)")
+    p.add_argument("--json", action="store_true", help="print the table as JSON")
+    p.set_defaults(func=_mesh)
+
+    q = subparsers.add_parser("packing", help="dense random packing of irregular granules -> packing file",
+                              description="Generate a dense random packing of irregular, near-spherical "
+                                          "granules in a box (no overlaps), mesh it and write packing.json.")
+    q.add_argument("--n", type=int, default=27, help="number of particles")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--radius", type=float, default=None, help="mean radius, mm (default 0.43)")
+    q.add_argument("--spread", type=float, default=None, help="relative standard deviation of the radii")
+    q.add_argument("--roughness", type=float, default=None, help="relative RMS deviation from a sphere")
+    q.add_argument("--density", type=float, default=None, help="target relative density (stops earlier if jammed)")
+    q.add_argument("--box", type=float, nargs=3, default=None, metavar=("LX", "LY", "LZ"), help="fixed box, mm")
+    q.add_argument("--subdivisions", type=int, default=None, help="icosphere level of the surfaces (2: 320 faces)")
+    q.add_argument("--workers", type=int, default=None)
+    q.add_argument("--out", default="packing", help="output folder")
+    q.add_argument("--json", action="store_true")
+    q.set_defaults(func=_packing)
+
+
+def _print_table(rows, notes, out_path, packing) -> None:
+    print(f"{'id':>4} {'faces':>7} {'tets':>7} {'volume mm3':>11} {'min q':>6} {'min dih':>8} {'dV %':>7}")
+    for r in rows:
+        print(f"{r.id:>4} {r.faces:>7} {r.tets:>7} {r.volume:>11.5f} {r.min_quality:>6.3f} "
+              f"{r.min_dihedral_deg:>8.2f} {100 * r.volume_change:>7.2f}{'  cut' if getattr(r, 'cut', False) else ''}")
+    tets = sum(r.tets for r in rows)
+    print(f"{len(rows)} particles, {tets} tets, relative density {packing.relative_density:.4f}, "
+          f"box {[round(float(x), 4) for x in packing.box_min]} - {[round(float(x), 4) for x in packing.box_max]} mm")
+    for n in notes:
+        print("note:", n)
+    print(f"wrote {out_path}")
+
+
+def _json(rows, notes, out_path, packing, extra=None) -> None:
+    doc = {"particles": [{"id": r.id, "faces": r.faces, "tets": r.tets, "volume": r.volume,
+                          "min_quality": r.min_quality, "min_dihedral_deg": r.min_dihedral_deg,
+                          "max_aspect_ratio": r.max_aspect_ratio, "volume_change": r.volume_change}
+                         for r in rows],
+           "tets": sum(r.tets for r in rows), "relative_density": packing.relative_density,
+           "box": {"min": [float(x) for x in packing.box_min], "max": [float(x) for x in packing.box_max]},
+           "packing": str(out_path), "notes": notes,
+           "quality": "min_quality = min over tets of 3 r_in / R_circ (1 = regular tet)"}
+    doc.update(extra or {})
+    print(json.dumps(doc, indent=1))
+
+
+def _mesh(args) -> int:
+    from mpfem.mesh.packing_io import write_packing
+    from mpfem.mesh.pipeline import mesh_input
+
+    src = Path(args.input)
+    result = mesh_input(src, size=args.size, faces=args.faces, voxel=args.voxel, workers=args.workers,
+                        refine_contacts=args.refine_contacts, downsample=args.downsample,
+                        split_necks=not args.no_split_necks, threshold=args.threshold)
+    out = Path(args.out) if args.out else Path(f"{src.stem}-particles")
+    path = write_packing(result.packing, out)
+    (_json if args.json else _print_table)(result.rows, result.notes, path, result.packing)
+    return 0
+
+
+def _packing(args) -> int:
+    from mpfem.mesh.packing import mesh_packing, random_packing
+    from mpfem.mesh.packing_io import write_packing
+    from mpfem.mesh.pipeline import ParticleRow
+
+    options = {k: v for k, v in dict(radius=args.radius, radius_spread=args.spread, roughness=args.roughness,
+                                     target_density=args.density, box=args.box,
+                                     subdivisions=args.subdivisions).items() if v is not None}
+    gen = random_packing(args.n, seed=args.seed, **options)
+    packing, meshed = mesh_packing(gen, workers=args.workers)
+    path = write_packing(packing, args.out)
+    rows = [ParticleRow(k, m.faces, m.mesh.n_tets, m.mesh.n_nodes, m.volume, m.surface_volume, m.volume_change,
+                        m.quality.min_radius_ratio, m.quality.min_dihedral_deg, m.quality.max_aspect_ratio)
+            for k, m in enumerate(meshed)]
+    notes = ["jammed before the target density" if gen.jammed else "reached the target density"]
+    if args.json:
+        _json(rows, notes, path, packing, {"seed": args.seed, "n": args.n})
+    else:
+        _print_table(rows, notes, path, packing)
+    return 0
