@@ -212,6 +212,12 @@ def _cocks_sinka(args) -> int:
     out = report.to_dict()
     out["level_fits"] = [lf.to_dict() for lf in levels]
     text = report.format(title)
+    if levels:
+        text += "\n  free ellipse per level (A, B, C in MPa; compare with the functions above):"
+        for lf in levels:
+            text += (f"\n    level {lf.level:<6g} cwd {lf.cwd:8.4g}: A {lf.A:8.4g} (fn {float(params.A(lf.cwd)):8.4g})  "
+                     f"B {lf.B:8.4g} (fn {float(params.B(lf.cwd)):8.4g})  C {lf.C:8.4g} (fn {float(params.C(lf.cwd)):8.4g})  "
+                     f"RMS r {lf.rms_radial_error:.2%}")
     if args.plot:
         from mpfem.fit.plot import plot_cocks_sinka
 

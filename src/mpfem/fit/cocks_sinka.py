@@ -55,7 +55,7 @@ Units: Ω̄ in MJ/m³ = MPa, stresses in MPa, all compressive positive.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
-from typing import Mapping, Sequence
+from typing import Mapping
 
 import numpy as np
 
