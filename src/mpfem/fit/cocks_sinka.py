@@ -72,6 +72,13 @@ OUTLIER_MIN_RADIAL_ERROR = 0.01
 MAD_NORMAL_CONSISTENCY = 0.6745
 #: Smallest A or B (MPa) the residual accepts; a function at or below it makes the fit reject the step.
 MIN_SEMI_AXIS = 1e-12
+#: Residual returned for a trial step that makes A or B non-positive somewhere (rejects the step).
+REJECT_RESIDUAL = 1e6
+#: Smallest scale (in the parameters' own units) the optimiser uses for a parameter near zero.
+PARAMETER_SCALE_FLOOR = 1e-3
+#: Relative step, cost and gradient tolerances of the global least-squares fit, and its budget.
+FIT_TOLERANCE = 1e-14
+MAX_EVALUATIONS = 20000
 #: Residuals the fit can minimise.
 RESIDUALS = ("radial", "psi")
 
@@ -680,15 +687,17 @@ def fit_cocks_sinka_levels(data: CocksSinkaData, residual: str = "radial") -> li
         te, th = data.T_e[m], data.T_h[m]
         if m.sum() < 3:
             continue
-        C0 = 0.5 * (th.max() + th.min()) * 0.5
-        A0 = max(th.max() - C0, MIN_SEMI_AXIS * 10)
-        B0 = max(te.max(), 0.5 * A0)
+        # start: a contour from about the origin to the most hydrostatic point, as tall as the data
+        C0 = 0.5 * th.max()
+        A0 = max(th.max() - C0, 10 * MIN_SEMI_AXIS)
+        B0 = max(te.max(), A0)
 
         def fun(x):
             return res_fn(x[0], x[1], x[2], te, th)
 
         sol = least_squares(fun, [A0, B0, C0], bounds=([MIN_SEMI_AXIS, MIN_SEMI_AXIS, -np.inf], np.inf),
-                            x_scale="jac")
+                            x_scale="jac", xtol=FIT_TOLERANCE, ftol=FIT_TOLERANCE, gtol=FIT_TOLERANCE,
+                            max_nfev=MAX_EVALUATIONS)
         A, B, C = map(float, sol.x)
         r = _radial(A, B, C, te, th)
         out.append(LevelFit(level=float(lv), cwd=float(data.cwd[m].mean()), A=A, B=B, C=C, n=int(m.sum()),
@@ -783,7 +792,8 @@ def fit_cocks_sinka(data: CocksSinkaData, closed_die_ratio: float | None = None,
     if closed_die_ratio is not None:
         free.remove("a1")
         free[free.index("b1")] = "db1"
-        start["db1"] = max(start["b1"] - max(closed_die_ratio * start["c1"], 0.0), 1e-3 * max(start["b1"], 1.0))
+        start["db1"] = max(start["b1"] - max(closed_die_ratio * start["c1"], 0.0),
+                           PARAMETER_SCALE_FLOOR * max(start["b1"], 1.0))
 
     def unpack(x):
         v = dict(zip(free, x))
@@ -801,18 +811,17 @@ def fit_cocks_sinka(data: CocksSinkaData, closed_die_ratio: float | None = None,
     upper = np.array([bounds.get(n, (0.0, np.inf))[1] for n in free])
     x0 = np.clip(np.array([start[n] for n in free], dtype=float), lower, upper)
     w, te, th = data.cwd, data.T_e, data.T_h
-    big = 1e6
 
     def fun(x):
         p = unpack(x)
         A, B = p.A(w), p.B(w)
         if np.any(A <= MIN_SEMI_AXIS) or np.any(B <= MIN_SEMI_AXIS):
-            return np.full(w.size, big)
+            return np.full(w.size, REJECT_RESIDUAL)
         return res_fn(A, B, p.C(w), te, th)
 
-    x_scale = np.maximum(np.abs(x0), 1e-3)
-    sol = least_squares(fun, x0, bounds=(lower, upper), x_scale=x_scale, xtol=1e-14, ftol=1e-14,
-                        gtol=1e-14, max_nfev=20000)
+    x_scale = np.maximum(np.abs(x0), PARAMETER_SCALE_FLOOR)
+    sol = least_squares(fun, x0, bounds=(lower, upper), x_scale=x_scale, xtol=FIT_TOLERANCE,
+                        ftol=FIT_TOLERANCE, gtol=FIT_TOLERANCE, max_nfev=MAX_EVALUATIONS)
     params = unpack(sol.x)
     constraints = {}
     if closed_die_ratio is not None:
