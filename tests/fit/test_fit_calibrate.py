@@ -143,3 +143,11 @@ def test_compliance_correction_recovers_the_specimen_curve():
     assert np.max(np.abs(corrected - d_spec)) < 3 * noise_d
     assert fit_hertz(corrected, F, R, NU).E == pytest.approx(E, rel=0.01)
     assert fit_hertz(measured, F, R, NU).E < 0.7 * E            # uncorrected: ~40 % too soft
+
+
+def test_nan_samples_are_an_input_error_not_silently_dropped():
+    d = np.linspace(0.0, 0.07, 50)
+    f = hertz_force(d, R, E, NU)
+    f[7] = np.nan
+    with pytest.raises(InputError, match="index 7"):
+        fit_hertz(d, f, R, NU)

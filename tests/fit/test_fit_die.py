@@ -43,6 +43,17 @@ def test_die_reduction_recovers_wall_friction_stress_ratio_density_and_strain():
     np.testing.assert_allclose(out["relative_density"], out["density"] / 1.48e-9, rtol=ROUNDOFF)
 
 
+def test_frame_compliance_is_subtracted_before_the_density():
+    # Measured punch travel = compact shortening + machine deflection k F: with the compliance
+    # curve given, the density is that of the true height.
+    from mpfem.fit import ComplianceCurve
+
+    machine = ComplianceCurve(k=1e-5, d_s=0.0, F_s=1.0, r2=1.0)      # mm/N, a stiff frame
+    disp, FT = np.array([2.0, 5.0]), np.array([5e3, 4e4])            # mm, N
+    out = analyse_die(disp + machine.k * FT, FT, 0.8 * FT, 0.4 * FT / AREA, D, H0, MASS, compliance=machine)
+    np.testing.assert_allclose(out["height"], H0 - disp, rtol=ROUNDOFF)
+
+
 def test_swapped_punch_forces_are_an_input_error():
     with pytest.raises(InputError, match="swapped"):
         analyse_die([1.0], [10.0], [20.0], [1.0], D, H0, MASS)

@@ -95,11 +95,13 @@ def _curve(displacement, force, what="curve"):
     f = np.asarray(force, dtype=float).ravel()
     if d.shape != f.shape:
         raise InputError(what, f"{d.size} displacements but {f.size} forces", "give one force per displacement")
-    good = np.isfinite(d) & np.isfinite(f)
-    if good.sum() < 3:
-        raise InputError(what, f"only {int(good.sum())} finite (displacement, force) points",
-                         "give at least three points")
-    return d[good], f[good]
+    bad = ~(np.isfinite(d) & np.isfinite(f))
+    if bad.any():
+        raise InputError(what, f"{int(bad.sum())} samples are NaN or inf (first at index {int(np.argmax(bad))})",
+                         "remove or repair them before fitting")
+    if d.size < 3:
+        raise InputError(what, f"only {d.size} (displacement, force) points", "give at least three points")
+    return d, f
 
 
 @dataclass(frozen=True, slots=True)
