@@ -187,6 +187,13 @@ def test_data_checks_on_a_damaged_file(tmp_path):
     assert data.level.tolist() == [5.0, 8.0, 5.0]         # no level column: grouped from cwd
 
 
+def test_file_with_no_usable_row_is_an_input_error(tmp_path):
+    f = tmp_path / "d.csv"
+    f.write_text("test,cwd,T_ke,T_kh\nA,x,1,2\n")
+    with pytest.raises(InputError, match="no usable row"):
+        load_cocks_sinka_data(f)
+
+
 def test_missing_column_is_an_input_error_naming_it(tmp_path):
     f = tmp_path / "d.csv"
     f.write_text("test,cwd,T_e,T_kh\nA,5,10,3\n")
@@ -233,3 +240,14 @@ def test_closed_die_path_of_the_thesis_data_is_close_to_normal_to_the_fitted_con
     assert check["rms_relative_difference"] < 0.06
     assert closed_die_check(THESIS_PARAMETERS, data)["rms_relative_difference"] > 0.9
     assert closed_die_check(params, data, path="no such path") is None
+
+
+def test_file_without_path_and_level_columns_is_one_path_with_grouped_levels(tmp_path):
+    # Only the three required columns, semicolon-separated, unsorted: no along-path checks apply.
+    data_in, _ = synthetic()
+    f = tmp_path / "d.csv"
+    f.write_text("W;Te;Th\n" + "".join(f"{float(w)!r};{float(te)!r};{float(th)!r}\n" for w, te, th in
+                                         zip(data_in.cwd, data_in.T_e, data_in.T_h)))
+    data = load_cocks_sinka_data(f, columns={"cwd": "W", "T_e": "Te", "T_h": "Th"})
+    assert data.paths == ["all"] and data.suspect_rows == ()
+    np.testing.assert_array_equal(np.unique(data.level), LEVELS)

@@ -359,8 +359,10 @@ def load_cocks_sinka_data(path, columns: Mapping[str, str] | None = None,
     lines = np.asarray(table.lines)
     names = np.asarray(table.text(cols["path"]) if table.has(cols["path"]) else ["all"] * n, dtype=object)
     notes = []
-    if not table.has(cols["path"]):
-        notes.append(f"no column {cols['path']!r}: all points are one path")
+    has_paths = table.has(cols["path"])
+    if not has_paths:
+        notes.append(f"no column {cols['path']!r}: all points are one path, and the along-path checks "
+                     "(increasing work, density) are skipped")
     suspects: list[SuspectRow] = []
 
     def flag(i, columns_, problem, used):
@@ -399,7 +401,7 @@ def load_cocks_sinka_data(path, columns: Mapping[str, str] | None = None,
                      f"(relative gap {LEVEL_GROUP_RTOL:g})")
 
     density = table.numeric(cols["density"])[0] if table.has(cols["density"]) else None
-    for name in dict.fromkeys(names.tolist()):
+    for name in (dict.fromkeys(names.tolist()) if has_paths else ()):
         # every row of the path whose work is a number takes part, usable for the fit or not
         idx = [i for i in range(n) if names[i] == name and np.isfinite(values["cwd"][i])]
         for prev, i in zip(idx, idx[1:]):
@@ -419,6 +421,10 @@ def load_cocks_sinka_data(path, columns: Mapping[str, str] | None = None,
                     flag(i, (cols["cwd"], cols["level"]), f"{cols['cwd']} {values['cwd'][i]} is more than "
                          f"{LEVEL_MATCH_RTOL:.0%} from its level {level[i]:g}", bool(usable[i]))
 
+    if not usable.any():
+        first = suspects[0].problem if suspects else ""
+        raise InputError(str(path), f"has no usable row ({first})",
+                         "check the column names (--columns) and that the cells are numbers")
     jrho = _jrho_check(table, cols, values, density, usable, lines, names, jrho_rtol, initial_density)
     suspects.extend(jrho[0])
     notes.extend(jrho[1])
