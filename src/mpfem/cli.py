@@ -33,7 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
-            if exc.name != name:
+            # a feature package that is not installed or not written yet: skip it, but never
+            # hide a missing dependency inside a module that does exist
+            if not (exc.name == name or name.startswith(exc.name + ".")):
                 raise
             continue
         module.register(subparsers)

@@ -5,8 +5,8 @@ Penalty stiffness of a surface node a (LS-DYNA-style, from the elements under it
     k_a = penalty_scale * sum_{t in triangles at a} K_e A_t^2 / (3 V_e)
 
 K_e the bulk modulus and V_e the volume of the triangle's element, A_t its area. The spring
-bounds the stable increment by dt_c = 2 sqrt(m_a / k_a), combined with the element limit (see
-``mpfem.solver.terms.combine_increments``).
+bounds the stable increment (``Model.penalty_stable_increment``): a node oscillates at
+omega^2 = (2/dt_e)^2 + k_a/m_a under its elements and its spring together.
 
 Motion: fixed; ``velocity`` (mm/s, constant); or ``displacement`` = total (mm) along a unit
 direction with an amplitude over the run: "smooth" s(t) = 10 r^3 - 15 r^4 + 6 r^5, r = t/T
@@ -100,15 +100,12 @@ class RigidWall:
         self.nodes = np.ascontiguousarray(nodes, dtype=np.int64)
         self.k = np.ascontiguousarray(self.penalty_scale * k)
         self.gap = np.zeros(self.nodes.size)
-        self._mass = model.mass[self.nodes]
         if self.friction > 0:
             self.ft = np.zeros((self.nodes.size, 3))
             self.x_prev = np.ascontiguousarray(model.X[self.nodes])
 
     def stable_dt(self, model) -> float:
-        if self.nodes.size == 0:
-            return math.inf
-        return float(2.0 * np.sqrt(np.min(self._mass / self.k)))
+        return model.penalty_stable_increment(self.nodes, self.k)
 
     def position(self, t: float) -> np.ndarray:
         return self.point0 + self.motion.displacement(t)

@@ -20,9 +20,14 @@ Pipeline (each step a function):
                         the neck; then Taubin smoothing, optional decimation, closed-surface check.
 
 Memory: steps 1-2 hold the (downsampled) volume and a few whole-volume arrays:
-``SEGMENT_BYTES_PER_VOXEL`` bytes per voxel at most (float32 image, float32 denoised image, bool
-mask, int32 cluster and particle labels, and the distance map/watershed work arrays of the largest
-cluster). ``check_memory`` refuses, before reading, a volume that would need more than
+``SEGMENT_BYTES_PER_VOXEL`` bytes per voxel at most. Measured with tracemalloc (scipy 1.17,
+scikit-image 0.26): about 20 B/voxel held for the whole run (float32 image, denoised float32 image,
+int32 cluster and particle labels), plus the work arrays of the largest connected cluster, which in
+a dense packing is the whole volume: the Euclidean distance transform peaks at 49 B/voxel and the
+h-maxima transform (a float64 morphological reconstruction) at 89 B/voxel; the watershed needs 22.
+Worst case measured: 113 B/voxel. So a 24 GiB machine segments about 94 million voxels (455^3) at
+``memory_fraction`` 0.5; a 2 GB uint8 volume (2e9 voxels) is refused with the advice to downsample
+by 3. ``check_memory`` refuses, before reading, a volume that would need more than
 ``memory_fraction`` of the available memory and names the ``downsample`` factor that fits. Step 3
 works in one particle's box at a time, so it adds only O(particle box) memory; no mesh of the whole
 volume is ever built.
@@ -53,7 +58,7 @@ DEFAULT_NECK_GAP = 1
 #: Taubin smoothing passes on each extracted surface (lambda = 0.5, nu = -0.53).
 DEFAULT_TAUBIN_ITERATIONS = 10
 #: Bound on whole-volume working memory of read + segment, bytes per voxel (see module docstring).
-SEGMENT_BYTES_PER_VOXEL = 48
+SEGMENT_BYTES_PER_VOXEL = 128
 #: Fraction of the available memory that the pipeline may use.
 DEFAULT_MEMORY_FRACTION = 0.5
 #: Otsu's threshold is computed on at most this many voxels (a regular subsample).
@@ -261,14 +266,20 @@ def _split_cluster(mask: np.ndarray, neck_depth: float) -> np.ndarray:
     from skimage.morphology import h_maxima
     from skimage.segmentation import watershed
 
-    dist = ndimage.distance_transform_edt(mask).astype(np.float32)
-    q = np.round(dist / DISTANCE_QUANTUM).astype(np.int32)
+    # distance in DISTANCE_QUANTUM steps as uint16: 2 bytes per voxel instead of 8 downstream
+    q = ndimage.distance_transform_edt(mask)
+    np.divide(q, DISTANCE_QUANTUM, out=q)
+    np.rint(q, out=q)
+    q = q.astype(np.uint16)
     h = max(1, int(round(neck_depth * float(q.max()))))
-    peaks = h_maxima(q, h).astype(bool) & mask
+    peaks = h_maxima(q, h).astype(bool)
+    peaks &= mask
     markers, n = ndimage.label(peaks, structure=np.ones((3, 3, 3)))
+    del peaks
     if n <= 1:
         return mask.astype(np.int32)
-    return watershed(-dist, markers, mask=mask).astype(np.int32)
+    np.subtract(q.max(), q, out=q)  # basins at the particle centres
+    return watershed(q, markers, mask=mask).astype(np.int32, copy=False)
 
 
 def _cut_interfaces(labels: np.ndarray, gap: int) -> None:

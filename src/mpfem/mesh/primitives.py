@@ -32,10 +32,14 @@ def box(lengths, divisions, origin=(0.0, 0.0, 0.0)) -> TetMesh:
     return TetMesh(points, oriented(points, tets)).checked("box")
 
 
-def sphere(radius: float, size: float, center=(0.0, 0.0, 0.0), surface_size: float | None = None) -> TetMesh:
+def sphere(radius: float, size: float, center=(0.0, 0.0, 0.0), surface_size: float | None = None,
+           refine_at=()) -> TetMesh:
     """A tetrahedral ball of ``radius`` (mm) meshed by gmsh with target edge ``size`` (mm).
 
-    ``surface_size`` (optional) refines the mesh near the surface, where contact happens.
+    ``surface_size`` (optional) refines the mesh near the whole surface, where contact happens.
+    ``refine_at``: rows of (x, y, z, local size, radius of influence), points relative to the
+    centre (mm): the size grows linearly from the local size at the point to ``size`` at the
+    radius of influence (e.g. the poles of a sphere squeezed between two platens).
     """
     if radius <= 0 or size <= 0:
         raise InputError("sphere", "radius and mesh_size must be positive")
@@ -52,12 +56,26 @@ def sphere(radius: float, size: float, center=(0.0, 0.0, 0.0), surface_size: flo
         gmsh.model.add("sphere")
         gmsh.model.occ.addSphere(0.0, 0.0, 0.0, radius)
         gmsh.model.occ.synchronize()
-        gmsh.option.setNumber("Mesh.MeshSizeMin", min(size, surface_size or size))
+        local = [float(r[3]) for r in refine_at]
+        gmsh.option.setNumber("Mesh.MeshSizeMin", min([size, surface_size or size, *local]))
         gmsh.option.setNumber("Mesh.MeshSizeMax", size)
         gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
         gmsh.option.setNumber("Mesh.Algorithm3D", 1)
         gmsh.option.setNumber("Mesh.Optimize", 1)
         gmsh.option.setNumber("General.NumThreads", 1)
+        fields = []
+        for k, (px, py, pz, h, r_infl) in enumerate(refine_at):
+            point = gmsh.model.occ.addPoint(px, py, pz)
+            gmsh.model.occ.synchronize()
+            fd = gmsh.model.mesh.field.add("Distance")
+            gmsh.model.mesh.field.setNumbers(fd, "PointsList", [point])
+            ft = gmsh.model.mesh.field.add("Threshold")
+            gmsh.model.mesh.field.setNumber(ft, "InField", fd)
+            gmsh.model.mesh.field.setNumber(ft, "SizeMin", h)
+            gmsh.model.mesh.field.setNumber(ft, "SizeMax", size)
+            gmsh.model.mesh.field.setNumber(ft, "DistMin", 0.0)
+            gmsh.model.mesh.field.setNumber(ft, "DistMax", r_infl)
+            fields.append(ft)
         if surface_size is not None:
             surfaces = [tag for _, tag in gmsh.model.getEntities(2)]
             fd = gmsh.model.mesh.field.add("Distance")
@@ -68,7 +86,11 @@ def sphere(radius: float, size: float, center=(0.0, 0.0, 0.0), surface_size: flo
             gmsh.model.mesh.field.setNumber(ft, "SizeMax", size)
             gmsh.model.mesh.field.setNumber(ft, "DistMin", 0.0)
             gmsh.model.mesh.field.setNumber(ft, "DistMax", 0.5 * radius)
-            gmsh.model.mesh.field.setAsBackgroundMesh(ft)
+            fields.append(ft)
+        if fields:
+            fmin = gmsh.model.mesh.field.add("Min")
+            gmsh.model.mesh.field.setNumbers(fmin, "FieldsList", fields)
+            gmsh.model.mesh.field.setAsBackgroundMesh(fmin)
         gmsh.model.mesh.generate(3)
         node_tags, coords, _ = gmsh.model.mesh.getNodes()
         _, elem_nodes = gmsh.model.mesh.getElementsByType(4)

@@ -24,9 +24,12 @@ import numpy as np
 from mpfem.errors import InputError
 from mpfem.mesh.geometry import crossing_pairs, enclosed_volume, winding_number
 
-#: Holes whose boundary loop has at most this many edges are filled; larger ones are refused.
-DEFAULT_MAX_HOLE_EDGES = 64
-#: A body whose |volume| is below this fraction of its bounding-box volume has zero volume.
+#: Holes are filled when their boundary loop has at most this many edges and their patch at most
+#: this fraction of the surface's area; larger ones are refused (a fan patch over a big hole would
+#: be a silent bad surface).
+DEFAULT_MAX_HOLE_EDGES = 32
+MAX_HOLE_AREA_FRACTION = 0.01
+#: A body whose |volume| is below this fraction of its bounding-box diagonal cubed has zero volume.
 ZERO_VOLUME_FRACTION = 1e-6
 #: Largest relative volume change accepted from decimation.
 DEFAULT_VOLUME_TOLERANCE = 0.02
@@ -54,7 +57,9 @@ class RepairReport:
 
     @property
     def changed(self) -> bool:
-        return bool(self.merged_vertices or self.degenerate_faces or self.duplicate_faces
+        """True when the surface itself was changed. Merging the corners that STL stores once
+        per triangle is not a change (every STL needs it)."""
+        return bool(self.degenerate_faces or self.duplicate_faces
                     or self.flipped_faces or self.inverted or self.holes_filled)
 
     def as_dict(self) -> dict:
@@ -164,17 +169,39 @@ def boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
     return loops
 
 
+def _simple_loops(loop: np.ndarray) -> list[np.ndarray]:
+    """Split a boundary loop that visits a vertex more than once into simple loops."""
+    out, stack, where = [], [], {}
+    for x in [int(a) for a in loop]:
+        if x in where:
+            k = where[x]
+            out.append(np.array(stack[k:]))
+            for y in stack[k + 1:]:
+                del where[y]
+            stack = stack[:k + 1]
+        else:
+            where[x] = len(stack)
+            stack.append(x)
+    if len(stack) >= 3:
+        out.append(np.array(stack))
+    return [x for x in out if len(x) >= 3]
+
+
 def _fill_holes(mesh, max_hole_edges: int, report: RepairReport):
-    """Close each boundary loop of at most ``max_hole_edges`` edges with a fan around its centroid."""
+    """Close each small boundary loop (see ``DEFAULT_MAX_HOLE_EDGES``) with a fan around its centroid."""
     import trimesh
 
-    loops = boundary_loops(np.asarray(mesh.faces))
+    loops = [s for loop in boundary_loops(np.asarray(mesh.faces)) for s in _simple_loops(loop)]
     new_v, new_f = [np.asarray(mesh.vertices)], [np.asarray(mesh.faces)]
     n = len(mesh.vertices)
+    total_area = float(mesh.area)
     for loop in loops:
-        if len(loop) < 3 or len(loop) > max_hole_edges:
+        if len(loop) > max_hole_edges:
             continue
         centre = mesh.vertices[loop].mean(axis=0)
+        p, q = mesh.vertices[loop] - centre, mesh.vertices[np.roll(loop, -1)] - centre
+        if 0.5 * np.linalg.norm(np.cross(p, q), axis=1).sum() > MAX_HOLE_AREA_FRACTION * total_area:
+            continue
         new_v.append(centre[None])
         # the loop runs the way the existing triangles traverse it; the patch runs it backwards
         new_f.append(np.column_stack([np.roll(loop, -1), loop, np.full(len(loop), n)]))
@@ -244,8 +271,8 @@ def check_closed(mesh, field: str = "stl", *, self_intersection: bool = True) ->
         raise InputError(field, f"{nonmanifold} non-manifold edges (shared by three or more triangles)",
                          "separate the bodies that touch along an edge")
     vol = enclosed_volume(mesh.vertices, faces)
-    box = np.ptp(np.asarray(mesh.vertices), axis=0)
-    if abs(vol) <= ZERO_VOLUME_FRACTION * max(float(np.prod(box)), np.finfo(float).tiny) or np.prod(box) == 0:
+    diag = float(np.linalg.norm(np.ptp(np.asarray(mesh.vertices), axis=0)))
+    if abs(vol) <= ZERO_VOLUME_FRACTION * diag ** 3:
         raise InputError(field, f"the surface encloses zero volume ({vol:.3g} mm^3): a flat or "
                          "doubled-up shell", "give a solid body")
     if vol < 0:

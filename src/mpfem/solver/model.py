@@ -163,6 +163,27 @@ class Model:
     def bulk_modulus_of_elements(self, elems: np.ndarray) -> np.ndarray:
         return self.mat_K[self.elem_mat[elems]]
 
+    def node_stable_increments(self) -> np.ndarray:
+        """(n,) smallest reference element increment around each node (s)."""
+        dt_e = self.element_stable_increments()
+        out = np.full(self.n_nodes, np.inf)
+        np.minimum.at(out, self.tets.ravel(), np.repeat(dt_e, 4))
+        return out
+
+    def penalty_stable_increment(self, nodes: np.ndarray, k: np.ndarray) -> float:
+        """Stable increment (s) of surface nodes carrying penalty springs k (N/mm).
+
+        A node a with its elements and a spring oscillates at omega_a^2 = (2 / dt_a)^2 + k_a / m_a
+        (Gershgorin: the spring adds k_a to the node's row of the stiffness), dt_a the smallest
+        element increment around it; the increment is min_a 2 / omega_a. The solver takes the
+        smaller of this and the current element limit.
+        """
+        if nodes.size == 0:
+            return math.inf
+        dt_a = self.node_stable_increments()[nodes]
+        omega2 = (2.0 / dt_a) ** 2 + k / self.mass[nodes]
+        return float(2.0 / np.sqrt(omega2.max()))
+
     def element_stable_increments(self) -> np.ndarray:
         """Stable increment of each element in the reference configuration at rest (s), with
         the mass-scaled density and the linear bulk viscosity: L / c_d (sqrt(1 + b1^2) - b1)."""

@@ -19,7 +19,6 @@ The solver sums the energies of all terms into ETOTAL = ALLKE + ALLIE + ALLVD + 
 
 from __future__ import annotations
 
-import math
 from typing import Protocol
 
 import numpy as np
@@ -74,20 +73,6 @@ class InternalForce:
     def stable_dt(self, state: State) -> tuple[float, int, int]:
         """(smallest element increment, its element, first invalid element or -1)."""
         return K.min_increment(state.elem_dt)
-
-
-def combine_increments(dt_elements: float, dt_terms: list[float]) -> float:
-    """Stable increment of elements and penalty springs together (s).
-
-    A node in contact oscillates under its elements and its penalty spring at once,
-    omega^2 = omega_e^2 + k / m; with omega = 2 / dt this gives 1/dt^2 = 1/dt_e^2 + 1/dt_c^2
-    for the most critical spring (a conservative bound: the two minima need not coincide).
-    """
-    inv2 = 1.0 / dt_elements**2
-    worst = min(dt_terms, default=math.inf)
-    if math.isfinite(worst):
-        inv2 += 1.0 / worst**2
-    return 1.0 / math.sqrt(inv2)
 
 
 def kinetic_energy(mass: np.ndarray, v: np.ndarray) -> float:

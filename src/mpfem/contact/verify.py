@@ -1,0 +1,196 @@
+"""Verification of particle-particle contact against Hertz: two equal elastic spheres.
+
+Set-up (shared by the tests and ``mpfem verify hertz-pair``): spheres A and B of radius R,
+centres at z = -R and z = +R, touching at the origin, pushed together quasi-statically by two
+frictionless rigid walls behind them (z = -2R and z = +2R), each moving by ``approach`` with the
+smooth-step amplitude over the run. The particle contact under test is the frictionless
+``ParticleContact``; the walls only load the spheres.
+
+Hertz for two equal spheres: R* = R / 2, 1/E* = 2 (1 - nu^2) / E, with the approach of the
+centres delta::
+
+    N = 4/3 E* sqrt(R*) delta^(3/2),    a = sqrt(R* delta)
+
+The identical wall contact (sphere on a rigid plane, R* = R, E* = E / (1 - nu^2)) has the same
+contact radius at the same force, so each sphere is loaded alike at both poles and its centroid
+stays at its centre: delta is measured as the approach of the two spheres' centroids (weights:
+the unscaled nodal masses) and N as the contact force between the spheres.
+
+Meshes: gmsh balls refined to ``mesh_size`` within 1.5 a_max of both poles (the poles are
+geometry vertices, so a node sits exactly at each), graded to ``BULK_SIZE_FACTOR`` times that
+(at most R / 4) in the bulk. Mass scaling with a target increment at the median element's
+limit keeps the run cheap; the loading time ``LOADING_PERIODS`` times 2R / c_d keeps it
+quasi-static (ALLKE / ALLIE is reported).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from mpfem.contact.penalty import DEFAULT_PENALTY_SCALE, ParticleContact
+from mpfem.mesh.core import TetMesh, oriented
+
+#: The granule of the thesis (Table 6-1): MCC, mm / N / MPa / t/mm^3.
+RADIUS = 0.45
+YOUNG = 1500.0
+POISSON = 0.35
+DENSITY = 1.48e-9
+#: Final approach of the centres over R: a / R = sqrt(APPROACH / (2 R)) ~ 0.12, inside Hertz's range.
+APPROACH_OVER_R = 0.03
+#: Bulk mesh size over the contact mesh size.
+BULK_SIZE_FACTOR = 5.0
+#: Loading time in units of the time a dilatational wave takes across a sphere.
+LOADING_PERIODS = 20.0
+#: Force-approach points below this fraction of the final approach are not scored (the first
+#: ring of facets dominates there, not the contact mechanics).
+SCORED_FROM = 0.3
+#: Default contact mesh sizes of the study (mm).
+DEFAULT_SIZES = (0.02, 0.014, 0.01)
+
+
+def hertz_force(delta, radius=RADIUS, E=YOUNG, nu=POISSON):
+    """Hertz force (N) of two equal spheres at centre approach delta (mm)."""
+    e_star = E / (2.0 * (1.0 - nu * nu))
+    r_star = radius / 2.0
+    return 4.0 / 3.0 * e_star * math.sqrt(r_star) * np.maximum(delta, 0.0) ** 1.5
+
+
+def contact_refined_sphere(radius, mesh_size, refine_radius, center=(0.0, 0.0, 0.0), bulk_size=None) -> TetMesh:
+    """A gmsh ball with ``mesh_size`` within ``refine_radius`` of its two poles (z = +-radius)."""
+    import gmsh
+
+    bulk = bulk_size or min(BULK_SIZE_FACTOR * mesh_size, radius / 4.0)
+    own = not gmsh.isInitialized()
+    if own:
+        gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("hertz_sphere")
+        gmsh.model.occ.addSphere(0.0, 0.0, 0.0, radius)
+        gmsh.model.occ.synchronize()
+        poles = [tag for _, tag in gmsh.model.getEntities(0)]
+        gmsh.option.setNumber("Mesh.MeshSizeMin", mesh_size)
+        gmsh.option.setNumber("Mesh.MeshSizeMax", bulk)
+        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+        gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+        gmsh.option.setNumber("Mesh.Algorithm3D", 1)
+        gmsh.option.setNumber("Mesh.Optimize", 1)
+        gmsh.option.setNumber("General.NumThreads", 1)
+        fd = gmsh.model.mesh.field.add("Distance")
+        gmsh.model.mesh.field.setNumbers(fd, "PointsList", poles)
+        ft = gmsh.model.mesh.field.add("Threshold")
+        gmsh.model.mesh.field.setNumber(ft, "InField", fd)
+        gmsh.model.mesh.field.setNumber(ft, "SizeMin", mesh_size)
+        gmsh.model.mesh.field.setNumber(ft, "SizeMax", bulk)
+        gmsh.model.mesh.field.setNumber(ft, "DistMin", refine_radius)
+        gmsh.model.mesh.field.setNumber(ft, "DistMax", refine_radius + 1.5 * bulk)
+        gmsh.model.mesh.field.setAsBackgroundMesh(ft)
+        gmsh.model.mesh.generate(3)
+        tags, coords, _ = gmsh.model.mesh.getNodes()
+        _, elem_nodes = gmsh.model.mesh.getElementsByType(4)
+        gmsh.model.remove()
+    finally:
+        if own:
+            gmsh.finalize()
+    index = np.empty(int(tags.max()) + 1, dtype=np.int64)
+    index[tags.astype(np.int64)] = np.arange(tags.size)
+    points = coords.reshape(-1, 3) + np.asarray(center, dtype=np.float64)
+    tets = index[elem_nodes.astype(np.int64).reshape(-1, 4)]
+    return TetMesh(points, oriented(points, tets)).checked("hertz_sphere")
+
+
+def two_sphere_setup(mesh_size, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4",
+                     approach_over_r=APPROACH_OVER_R, loading_periods=None, radius=RADIUS):
+    """(model, terms, duration, contact, final approach) of the two-sphere Hertz test."""
+    from mpfem.contact.walls import RigidWall, WallMotion
+    from mpfem.material.base import Elastic
+    from mpfem.solver.model import PartInput, build_model
+
+    R = radius
+    delta = approach_over_r * R
+    a_max = math.sqrt(0.5 * R * delta)
+    mat = Elastic(YOUNG, POISSON, DENSITY, name="mcc")
+    lower = contact_refined_sphere(R, mesh_size, 1.5 * a_max, center=(0.0, 0.0, -R))
+    upper = contact_refined_sphere(R, mesh_size, 1.5 * a_max, center=(0.0, 0.0, R))
+    parts = [PartInput("lower", lower, mat, element), PartInput("upper", upper, mat, element)]
+    probe = build_model(parts)
+    target = float(np.median(probe.element_stable_increments())) * 0.9
+    model = build_model(parts, mass_scaling={"target_dt": target})
+    duration = (loading_periods or LOADING_PERIODS) * 2.0 * R / mat.wave_speed()
+    # each wall moves by delta: the wall contacts take delta / 2 each (they equal the pair's half)
+    walls = [RigidWall("bottom", (0.0, 0.0, -2.0 * R), (0.0, 0.0, 1.0),
+                       WallMotion(direction=np.array([0.0, 0.0, 1.0]), total=delta, duration=duration)),
+             RigidWall("top", (0.0, 0.0, 2.0 * R), (0.0, 0.0, -1.0),
+                       WallMotion(direction=np.array([0.0, 0.0, -1.0]), total=delta, duration=duration))]
+    contact = ParticleContact(friction=0.0, penalty_scale=penalty_scale)
+    return model, walls + [contact], duration, contact, delta
+
+
+def run_hertz_pair(mesh_size, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4", samples=60, **kw) -> dict:
+    """Run the two-sphere test; returns the force-approach curve, the errors and the costs."""
+    from mpfem.solver.simulation import Simulation
+
+    model, terms, duration, contact, delta = two_sphere_setup(mesh_size, penalty_scale, element, **kw)
+    w = model.mass_unscaled
+    lower = model.parts[model.part_index("lower")]
+    upper = model.parts[model.part_index("upper")]
+    sl = slice(lower.node_start, lower.node_stop)
+    su = slice(upper.node_start, upper.node_stop)
+    wl, wu = w[sl] / w[sl].sum(), w[su] / w[su].sum()
+    iu = model.part_index("upper")
+    gap0 = float(wu @ model.X[su, 2] - wl @ model.X[sl, 2])
+    curve = {"approach": [], "force": [], "wall_force": [], "wall_approach": []}
+    zl0 = float(wl @ model.X[sl, 2])
+
+    def probe(state, energies):
+        gap = float(wu @ state.x[su, 2] - wl @ state.x[sl, 2])
+        curve["approach"].append(gap0 - gap)
+        curve["force"].append(float(contact.part_forces(model)[iu, 2]))
+        curve["wall_force"].append(float(terms[1].record()["force"][2]))
+        bottom = terms[0].record()["displacement"][2]
+        curve["wall_approach"].append(float(bottom - (wl @ state.x[sl, 2] - zl0)))
+
+    dt_est = float(np.min(model.element_stable_increments()))
+    every = max(1, int(duration / dt_est / samples / 2))
+    start = time.perf_counter()
+    result = Simulation(model, terms, duration=duration, history_every=every, progress=probe).run()
+    wall_s = time.perf_counter() - start
+    d = np.asarray(curve["approach"])
+    f = np.asarray(curve["force"])
+    scored = d > SCORED_FROM * delta
+    ref = hertz_force(d[scored])
+    rel = (f[scored] - ref) / ref
+    return {
+        "mesh_size": float(mesh_size),
+        "elements": int(model.n_elements),
+        "steps": int(result.summary["steps"]),
+        "wall_s": float(wall_s),
+        "force_rel_error": float(rel[-1]),
+        "rms_rel_error": float(np.sqrt(np.mean(rel**2))),
+        "max_ke_ie_ratio": result.summary["max_ke_ie_ratio"],
+        "max_penetration": float(result.summary["max_penetration"]),
+        "max_penetration_fraction": float(result.summary["contact.max_penetration_fraction"]),
+        "energy_balance_error": float(result.summary["energy_balance_error"]),
+        "added_mass_fraction": float(model.added_mass_fraction),
+        "penalty_scale": float(penalty_scale),
+        "dt": float(result.summary["dt"]),
+        "curve": {k: np.asarray(v) for k, v in curve.items()},
+        "result": result,
+    }
+
+
+ROW_KEYS = ("mesh_size", "elements", "steps", "wall_s", "force_rel_error", "rms_rel_error")
+
+
+def hertz_pair_rows(sizes=DEFAULT_SIZES, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4") -> list[dict]:
+    """One row per contact mesh size (mm): the ``mpfem verify hertz`` keys, plus the
+    quasi-static indicator, the penetration and the energy balance of the run."""
+    rows = []
+    for h in sizes:
+        r = run_hertz_pair(h, penalty_scale=penalty_scale, element=element)
+        rows.append({k: v for k, v in r.items() if k not in ("curve", "result")})
+    return rows

@@ -1,0 +1,342 @@
+"""The explicit step loop, and ``run(scene) -> Result``.
+
+One step (central difference with half-step velocities; JAX-MD's velocity-Verlet shape)::
+
+    forces      f(t) = f_terms(x(t)) - f_int(x(t), v(t - dt/2))      InternalForce + terms
+    increment   dt_new = safety * min(min_e dt_e(x(t)), dt_terms)       (or a forced dt)
+    kick        v(t + dt_new/2) = v(t - dt/2) + (dt + dt_new)/2 * f / m
+    drift       x(t + dt_new) = x(t) + dt_new * v(t + dt_new/2)
+
+History at t uses the on-step velocity v(t) = v(t - dt/2) + dt_new/2 * f / m.
+Energies (mJ): ALLKE kinetic, ALLIE internal (elastic + plastic), ALLPD plastic dissipation,
+ALLVD bulk-viscosity dissipation, ALLWK work of the walls on the body, ALLCE stored penalty
+energy, ALLFD friction dissipation, ETOTAL = ALLKE + ALLIE + ALLVD + ALLFD + ALLCE - ALLWK
+(constant in an exact integration, equal to the initial kinetic energy).
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mpfem.errors import InputError, InstabilityError
+from mpfem.solver import _kernels as K
+from mpfem.solver.model import Model, State, new_state
+from mpfem.solver.terms import InternalForce, kinetic_energy
+
+ENERGY_KEYS = ("ALLKE", "ALLIE", "ALLPD", "ALLVD", "ALLWK", "ALLCE", "ALLFD", "ETOTAL")
+
+#: An energy balance error above this fraction of the energy scale is an instability, not an
+#: inaccuracy: no stable explicit run gets anywhere near it.
+ENERGY_BLOWUP_FRACTION = 0.5
+#: Energy balance is checked at least this often (steps) for blow-up.
+ENERGY_CHECK_EVERY = 25
+#: Summary warnings (the thresholds users of Abaqus/Explicit know).
+KE_IE_WARNING = 0.05
+ENERGY_ERROR_WARNING = 0.01
+ADDED_MASS_WARNING = 0.10
+#: Relative tolerance on reaching the end time.
+TIME_TOLERANCE = 1e-12
+#: Energies below this fraction of the largest energy are treated as zero in ratios.
+ENERGY_FLOOR = 1e-12
+
+
+@dataclass
+class Result:
+    """What a run returns: ``history`` (dict of arrays), ``summary`` (dict), the model and the
+    final state, and the files written."""
+
+    history: dict
+    summary: dict
+    model: Model = field(repr=False)
+    state: State = field(repr=False)
+    files: dict = field(default_factory=dict)
+
+
+class Simulation:
+    """An explicit run of ``model`` with force ``terms`` (walls, contact) for ``duration`` s."""
+
+    def __init__(self, model: Model, terms=(), duration: float = 1e-4, dt_safety: float = 0.9,
+                 dt: float | None = None, history_every: int = 20, fields_every: int = 0,
+                 out_dir: str | Path | None = None, threads: int | None = None, progress=None,
+                 max_steps: int | None = None, name: str = "run"):
+        if not duration > 0:
+            raise InputError("solver.duration", f"must be a positive time (s), got {duration}")
+        if not dt_safety > 0:
+            raise InputError("solver.dt_safety", f"must be positive, got {dt_safety}", "the usual value is 0.9")
+        if dt is not None and not dt > 0:
+            raise InputError("solver.dt", f"a forced increment must be positive (s), got {dt}")
+        if history_every < 1:
+            raise InputError("output.history_every", "must be at least 1 step")
+        self.model = model
+        self.terms = list(terms)
+        self.duration = float(duration)
+        self.dt_safety = float(dt_safety)
+        self.forced_dt = dt
+        self.history_every = int(history_every)
+        self.fields_every = int(fields_every)
+        self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.threads = threads
+        self.progress = progress
+        self.max_steps = max_steps
+        self.name = name
+        self.internal = InternalForce()
+
+    # ------------------------------------------------------------------------------------------
+    def run(self) -> Result:
+        import numba
+
+        previous_threads = numba.get_num_threads()
+        if self.threads:
+            numba.set_num_threads(min(int(self.threads), numba.config.NUMBA_NUM_THREADS))
+        try:
+            return self._run()
+        finally:
+            numba.set_num_threads(previous_threads)
+
+    def _run(self) -> Result:
+        model, terms = self.model, self.terms
+        wall_start = _time.perf_counter()
+        for term in terms:
+            term.bind(model)
+        dt_terms = min((term.stable_dt(model) for term in terms), default=math.inf)
+        state = new_state(model)
+        hist = _History(model, terms)
+        fields = None
+        if self.fields_every and self.out_dir is not None:
+            from mpfem.io.fields import FieldWriter
+
+            fields = FieldWriter(self.out_dir / "fields", model)
+        warnings: list[str] = []
+        e0 = None
+        dt_min_seen = math.inf
+        controlling = (-1, math.inf)
+        try:
+            self._forces(state)
+            while True:
+                dt_el, e_min, bad = self.internal.stable_dt(state)
+                if bad >= 0:
+                    self._fail(state, bad, "inverted or non-finite element", hist, warnings)
+                dt_stable = min(dt_el, dt_terms)
+                if self.forced_dt is not None:
+                    dt_new = self.forced_dt
+                    if state.step == 0 and dt_new > dt_stable:
+                        warnings.append(f"forced dt {dt_new:.3g} s exceeds the stable limit {dt_stable:.3g} s "
+                                        f"({dt_new / dt_stable:.2f}x)")
+                else:
+                    dt_new = self.dt_safety * dt_stable
+                self._dt_ratio = dt_new / dt_stable
+                if dt_el < controlling[1]:
+                    controlling = (e_min, dt_el)
+                remaining = self.duration - state.t
+                finished = remaining <= TIME_TOLERANCE * self.duration or (
+                    self.max_steps is not None and state.step >= self.max_steps)
+                dt_new = min(dt_new, remaining)
+                if finished or state.step % self.history_every == 0:
+                    energies = hist.energies(state)
+                    e0 = energies["ETOTAL"] if e0 is None else e0
+                    self._check_energy(state, energies, e0, hist, warnings)
+                    hist.append(state, energies, dt_new)
+                    if self.progress is not None:
+                        self.progress(state, energies)
+                elif state.step % ENERGY_CHECK_EVERY == 0:
+                    self._check_energy(state, hist.energies(state), e0, hist, warnings)
+                if fields is not None and (finished or state.step % self.fields_every == 0):
+                    fields.write(state)
+                if finished:
+                    break
+                dt_min_seen = min(dt_min_seen, dt_new)
+                K.kick_drift(state.force, model.inv_mass, state.v, state.x, 0.5 * (state.dt + dt_new), dt_new)
+                state.dt = dt_new
+                state.t += dt_new
+                state.step += 1
+                self._forces(state)
+        finally:
+            if fields is not None:
+                fields.close()
+        wall_s = _time.perf_counter() - wall_start
+        summary = self._summary(state, hist, warnings, wall_s, dt_min_seen, controlling, terms)
+        history = hist.as_dict()
+        result = Result(history=history, summary=summary, model=model, state=state)
+        if self.out_dir is not None:
+            result.files = self._write(history, summary)
+        return result
+
+    # ------------------------------------------------------------------------------------------
+    def _forces(self, state: State) -> None:
+        self.internal.apply(self.model, state)
+        for term in self.terms:
+            term.apply(self.model, state)
+
+    def _check_energy(self, state, energies, e0, hist, warnings):
+        scale = max(energies["ALLIE"], energies["ALLKE"], abs(energies["ALLWK"]), abs(e0), hist.energy_scale)
+        hist.energy_scale = scale
+        err = abs(energies["ETOTAL"] - e0)
+        finite = all(math.isfinite(v) for v in energies.values())
+        if not finite or (scale > 0 and err > ENERGY_BLOWUP_FRACTION * scale and state.step > 0):
+            where = self._worst_node(state)
+            self._raise(state, "energy blow-up", where,
+                        f"energy balance error {err:.3g} mJ against an energy scale of {scale:.3g} mJ; "
+                        + self._dt_cause(), hist, warnings)
+
+    def _dt_cause(self) -> str:
+        ratio = getattr(self, "_dt_ratio", 0.0)
+        if ratio > 1.0:
+            return (f"the increment is {ratio:.2f}x the stable limit (dt_safety or a forced dt above 1): "
+                    "use dt_safety <= 0.9 and no forced dt")
+        return ("likely a penalty stiffness or a mesh too distorted for the increment: lower penalty_scale, "
+                "refine or remesh, or reduce the loading rate")
+
+    def _worst_node(self, state) -> str:
+        speed = np.einsum("ij,ij->i", state.v, state.v)
+        if not np.all(np.isfinite(speed)):
+            a = int(np.flatnonzero(~np.isfinite(speed))[0])
+        else:
+            a = int(np.argmax(speed))
+        part = self.model.parts[int(self.model.node_part[a])]
+        return f"node {a - part.node_start} of part {part.name!r} (global node {a})"
+
+    def _fail(self, state, e, what, hist, warnings):
+        part = self.model.parts[int(self.model.elem_part[e])]
+        where = f"element {e - part.elem_start} of part {part.name!r} (global element {e})"
+        self._raise(state, what, where, self._dt_cause(), hist, warnings)
+
+    def _raise(self, state, what, where, cause, hist, warnings):
+        output = None
+        if self.out_dir is not None:
+            summary = {"steps": state.step, "status": "unstable", "warnings": warnings,
+                       "error": f"{what} at step {state.step}, {where}: {cause}"}
+            files = self._write(hist.as_dict(), summary)
+            output = str(files.get("history"))
+        raise InstabilityError(what, step=state.step, time=state.t, where=where, cause=cause, output=output)
+
+    def _summary(self, state, hist, warnings, wall_s, dt_min, controlling, terms) -> dict:
+        model = self.model
+        h = hist.as_dict()
+        E = h["energy"]
+        scale = max(float(np.max(E["ALLIE"])), float(np.max(E["ALLKE"])), float(np.max(np.abs(E["ALLWK"]))),
+                    abs(float(E["ETOTAL"][0])))
+        err = float(np.max(np.abs(E["ETOTAL"] - E["ETOTAL"][0])) / scale) if scale > 0 else 0.0
+        second = h["time"] >= 0.5 * h["time"][-1]
+        ie = E["ALLIE"][second]
+        ke = E["ALLKE"][second]
+        ok = ie > ENERGY_FLOOR * max(scale, ENERGY_FLOOR)
+        ratio = float(np.max(ke[ok] / ie[ok])) if np.any(ok) else None
+        e_ctrl = controlling[0]
+        ctrl_part = model.parts[int(model.elem_part[e_ctrl])] if e_ctrl >= 0 else None
+        summary = {
+            "status": "completed",
+            "steps": int(state.step),
+            "time": float(state.t),
+            "dt": float(h["dt"][0]) if h["dt"].size else None,
+            "dt_min": float(dt_min) if math.isfinite(dt_min) else None,
+            "wall_s": float(wall_s),
+            "elements": model.n_elements,
+            "nodes": model.n_nodes,
+            "parts": len(model.parts),
+            "added_mass_fraction": float(model.added_mass_fraction),
+            "added_mass_per_part": {p.name: (p.added_mass / (p.mass - p.added_mass)) for p in model.parts},
+            "energy_balance_error": err,
+            "max_ke_ie_ratio": ratio,
+            "controlling_element": ({"element": int(e_ctrl - ctrl_part.elem_start), "part": ctrl_part.name,
+                                     "dt_element": float(controlling[1])} if ctrl_part else None),
+            "min_element_quality": float(_min_quality(model, state)),
+        }
+        for term in terms:
+            for key, value in term.summary().items():
+                if key == "max_penetration":
+                    summary["max_penetration"] = max(summary.get("max_penetration", 0.0), value)
+                else:
+                    summary[f"{term.name}.{key}"] = value
+        summary.setdefault("max_penetration", 0.0)
+        if ratio is not None and ratio > KE_IE_WARNING:
+            warnings.append(f"ALLKE/ALLIE reaches {ratio:.3f} (> {KE_IE_WARNING}): the run is not quasi-static")
+        if err > ENERGY_ERROR_WARNING:
+            warnings.append(f"energy balance error {err:.3%} (> {ENERGY_ERROR_WARNING:.0%})")
+        if model.added_mass_fraction > ADDED_MASS_WARNING:
+            warnings.append(f"mass scaling adds {model.added_mass_fraction:.1%} of the mass (> {ADDED_MASS_WARNING:.0%})")
+        summary["warnings"] = warnings
+        return summary
+
+    def _write(self, history, summary) -> dict:
+        from mpfem.io.history import write_history
+
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        path = self.out_dir / f"{self.name}.h5"
+        write_history(path, history, summary)
+        return {"history": path}
+
+
+def _min_quality(model: Model, state: State) -> float:
+    """Smallest normalised quality 3 r_in / r_out... approximated by the radius-ratio-free
+    measure 6 sqrt(2) V / L_rms^3 (1 for a regular tet, 0 for a flat one) at the final state."""
+    p = state.x[model.tets]
+    d = p[:, [1, 2, 3, 2, 3, 3]] - p[:, [0, 0, 0, 1, 1, 2]]
+    l_rms = np.sqrt(np.mean(np.einsum("ijk,ijk->ij", d, d), axis=1))
+    vol = np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0])) / 6.0
+    return float(np.min(6.0 * math.sqrt(2.0) * vol / l_rms**3))
+
+
+class _History:
+    """Rows of the history, appended every ``history_every`` steps."""
+
+    def __init__(self, model: Model, terms):
+        self.model = model
+        self.terms = terms
+        self.time: list[float] = []
+        self.dt: list[float] = []
+        self.energy = {k: [] for k in ENERGY_KEYS}
+        self.records: dict[str, dict[str, list]] = {t.name: {} for t in terms}
+        self.energy_scale = 0.0
+
+    def energies(self, state: State) -> dict[str, float]:
+        """Energies at t; the on-step velocity is v(t) = v(t - dt/2) + dt/2 f(t) / m."""
+        model = self.model
+        v_on = state.v + (0.5 * state.dt) * state.force * model.inv_mass[:, None]
+        ke = kinetic_energy(model.mass, v_on)
+        vd = float(state.w_visc.sum())
+        ie = float(state.w_int.sum()) - vd
+        pd = sum(float(sv[:, 7].sum()) for sv in state.statevars if sv is not None)
+        wk = ce = fd = 0.0
+        for t in self.terms:
+            e = t.energies()
+            wk += e.get("ALLWK", 0.0)
+            ce += e.get("ALLCE", 0.0)
+            fd += e.get("ALLFD", 0.0)
+        return {"ALLKE": ke, "ALLIE": ie, "ALLPD": pd, "ALLVD": vd, "ALLWK": wk, "ALLCE": ce, "ALLFD": fd,
+                "ETOTAL": ke + ie + vd + fd + ce - wk}
+
+    def append(self, state: State, energies: dict, dt_next: float) -> None:
+        self.time.append(state.t)
+        self.dt.append(dt_next if dt_next > 0 else state.dt)
+        for k in ENERGY_KEYS:
+            self.energy[k].append(energies[k])
+        for t in self.terms:
+            rec = self.records[t.name]
+            for k, v in t.record().items():
+                rec.setdefault(k, []).append(v)
+
+    def as_dict(self) -> dict:
+        out = {"time": np.asarray(self.time), "dt": np.asarray(self.dt),
+               "energy": {k: np.asarray(v) for k, v in self.energy.items()}}
+        walls, others = {}, {}
+        for t in self.terms:
+            rec = {k: np.asarray(v) for k, v in self.records[t.name].items()}
+            (walls if t.__class__.__name__ == "RigidWall" else others)[t.name] = rec
+        out["walls"] = walls
+        if others:
+            out["terms"] = others
+        return out
+
+
+def run(scene, out_dir=None, progress=None) -> Result:
+    """Run a scene (``mpfem.Scene``, a dict, or a TOML path) and return its ``Result``."""
+    from mpfem.scene import Scene
+
+    if not isinstance(scene, Scene):
+        scene = Scene.from_toml(scene) if isinstance(scene, (str, Path)) else Scene.from_dict(scene)
+    return scene.simulation(out_dir=out_dir, progress=progress).run()

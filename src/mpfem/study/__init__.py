@@ -1,0 +1,1 @@
+"""Error against run time: verification cases against analytical references, parameter studies."""
