@@ -56,14 +56,19 @@ def test_synthetic_ct_gives_exactly_the_known_particles(scan, extracted):
 
 
 def test_separated_particles_are_closed_and_do_not_overlap(extracted):
-    from mpfem.mesh.geometry import winding_number
+    from mpfem.mesh.geometry import crossing_pairs, winding_number
 
     surfaces, _ = extracted
-    for a in surfaces:
-        for b in surfaces:
-            if a is b or np.linalg.norm(a.centroid - b.centroid) > 3 * R:
+    for i, a in enumerate(surfaces):
+        for b in surfaces[i + 1:]:
+            if np.linalg.norm(a.centroid - b.centroid) > 3 * R:
                 continue
-            assert winding_number(a.vertices, b.vertices, b.faces).max() < 0.5
+            v = np.vstack([a.vertices, b.vertices])
+            f = np.vstack([a.faces, b.faces + len(a.vertices)])
+            assert len(crossing_pairs(v, f)) == 0
+            # and no vertex of a near the neck lies inside b
+            near = a.vertices[np.argsort(np.linalg.norm(a.vertices - b.centroid, axis=1))[:100]]
+            assert winding_number(near, b.vertices, b.faces).max() < 0.5
 
 
 def test_merged_stl_body_splits_along_its_neck():
@@ -72,13 +77,13 @@ def test_merged_stl_body_splits_along_its_neck():
     from skimage.measure import marching_cubes
 
     h = 0.02
-    x = np.arange(-0.6, 1.5, h)
-    X, Y, Z = np.meshgrid(x, x[:60], x[:60] - 0.0, indexing="ij")
-    Y, Z = Y - 0.59, Z - 0.59
+    x, y = np.arange(-0.6, 1.5, h), np.arange(-0.6, 0.6, h)
+    X, Y, Z = np.meshgrid(x, y, y, indexing="ij")
     d = np.minimum(np.sqrt(X ** 2 + Y ** 2 + Z ** 2), np.sqrt((X - 0.84) ** 2 + Y ** 2 + Z ** 2)) - R
     v, f, _, _ = marching_cubes(d, 0.0, spacing=(h, h, h))
-    body = trimesh.Trimesh(v, f[:, ::-1])
-    assert body.is_watertight and body.body_count == 1
+    body = trimesh.Trimesh(v, f)
+    trimesh.repair.fix_normals(body)
+    assert body.is_watertight and body.body_count == 1 and body.volume > 0
     parts = split_necks(body)
     assert len(parts) == 2
     exact = 4 / 3 * np.pi * R ** 3  # the fused pair loses only its two small overlapping caps

@@ -438,6 +438,8 @@ def split_necks(mesh, voxel: float | None = None, *, neck_depth: float = DEFAULT
     from mpfem.mesh.geometry import voxelize
 
     vol = enclosed_volume(mesh.vertices, mesh.faces)
+    if not vol > 0:
+        raise InputError("stl", f"a body to split must be closed and outward (volume {vol:.3g} mm^3)")
     if voxel is None:
         voxel = 3.0 * vol / float(mesh.area) / voxels_per_radius
     mask, origin = voxelize(mesh.vertices, mesh.faces, voxel, pad=_PAD + 1)
