@@ -16,14 +16,15 @@ K_e the bulk modulus, V_e the reference volume of the facet's element, A_t its r
 The default scale (``DEFAULT_PENALTY_SCALE``) comes from the Hertz-pair study in
 docs/contact.md. Taking the smaller of the two sides keeps the spring local: a node of a fine
 mesh is never tied to a coarse facet's stiff spring, and the stable increment has the local
-bound
+bound (``Model.penalty_stable_increment``)
 
-    dt_c = 2 / max_s omega_s,   omega_s^2 = 4 k_s / m_s
+    omega_s^2 = (2 / dt_s)^2 + 4 k_s / m_s,     dt_c = min_s 2 / omega_s
 
-a Gershgorin bound of the penalty springs: as a slave node, s's row of the stiffness sums to
-2 k <= 2 k_s (k on itself, k w_i on the facet's nodes); as a master node it carries the springs
-of the other side's slave nodes, again about 2 k_s for similar meshes (for a finer other side,
-that side's own bound is the larger). The solver combines dt_c with the element limit.
+dt_s the smallest element increment around node s: 4 k_s is a Gershgorin bound of the
+penalty springs on s's row of the stiffness: as a slave node its row sums to 2 k <= 2 k_s
+(k on itself, k w_i on the facet's nodes); as a master node it carries the springs of the other
+side's slave nodes, again about 2 k_s for similar meshes (for a finer other side, that side's
+own bound is the larger).
 
 Energies: ALLCE the stored penalty energy of the active pairs (normal + elastic stick),
 ALLFD the cumulative friction dissipation (>= 0, non-decreasing).
@@ -141,7 +142,6 @@ class ParticleContact:
         k_node = np.zeros(s)
         np.maximum.at(k_node, inverse.reshape(-1, 3), self.k_tri[:, None])
         self.k_node = np.ascontiguousarray(k_node)
-        self._omega2 = 4.0 * self.k_node / model.mass[self.slaves]
         self._E = 0.0
         self._FD = 0.0
         self._n_active = 0
@@ -153,9 +153,8 @@ class ParticleContact:
 
     # -- Term protocol --------------------------------------------------------------------------
     def stable_dt(self, model) -> float:
-        if self.slaves.size == 0:
-            return math.inf
-        return 2.0 / math.sqrt(float(self._omega2.max()))
+        # a slave node's row of the penalty stiffness sums to <= 4 k_s (module docstring)
+        return model.penalty_stable_increment(self.slaves, 4.0 * self.k_node)
 
     def apply(self, model, state) -> None:
         if self.slaves.size == 0:

@@ -38,17 +38,23 @@ RADIUS = 0.45
 YOUNG = 1500.0
 POISSON = 0.35
 DENSITY = 1.48e-9
-#: Final approach of the centres over R: a / R = sqrt(APPROACH / (2 R)) ~ 0.12, inside Hertz's range.
-APPROACH_OVER_R = 0.03
-#: Bulk mesh size over the contact mesh size.
-BULK_SIZE_FACTOR = 5.0
-#: Loading time in units of the time a dilatational wave takes across a sphere.
-LOADING_PERIODS = 20.0
+#: Final contact radius over the sphere radius (Hertz holds well below a / R ~ 0.3); the final
+#: approach of the centres is delta = (a/R)^2 R^2 / R* = 2 (a/R)^2 R.
+RADIUS_RATIO = 0.2
+#: The mesh is refined to the contact size within this many final contact radii of each pole.
+REFINE_RADIUS_FACTOR = 2.0
+#: Bulk mesh size over the contact mesh size (at most R / 5).
+BULK_SIZE_FACTOR = 4.0
+#: Loading time (s) and the target increment of the mass scaling (s): ~12 periods of the
+#: spheres' rigid-body mode on their Hertz springs at the final load, so ALLKE / ALLIE stays
+#: below ~1 %; the scaling adds mass only in the refined caps.
+DURATION = 1.0e-4
+TARGET_DT = 2.0e-8
 #: Force-approach points below this fraction of the final approach are not scored (the first
 #: ring of facets dominates there, not the contact mechanics).
 SCORED_FROM = 0.3
 #: Default contact mesh sizes of the study (mm).
-DEFAULT_SIZES = (0.02, 0.014, 0.01)
+DEFAULT_SIZES = (0.03, 0.02, 0.014)
 
 
 def hertz_force(delta, radius=RADIUS, E=YOUNG, nu=POISSON):
@@ -62,7 +68,7 @@ def contact_refined_sphere(radius, mesh_size, refine_radius, center=(0.0, 0.0, 0
     """A gmsh ball with ``mesh_size`` within ``refine_radius`` of its two poles (z = +-radius)."""
     import gmsh
 
-    bulk = bulk_size or min(BULK_SIZE_FACTOR * mesh_size, radius / 4.0)
+    bulk = bulk_size or min(BULK_SIZE_FACTOR * mesh_size, radius / 5.0)
     own = not gmsh.isInitialized()
     if own:
         gmsh.initialize(interruptible=False)
@@ -103,25 +109,23 @@ def contact_refined_sphere(radius, mesh_size, refine_radius, center=(0.0, 0.0, 0
     return TetMesh(points, oriented(points, tets)).checked("hertz_sphere")
 
 
-def two_sphere_setup(mesh_size, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4",
-                     approach_over_r=APPROACH_OVER_R, loading_periods=None, radius=RADIUS):
-    """(model, terms, duration, contact, final approach) of the two-sphere Hertz test."""
+def two_sphere_setup(mesh_size, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4-anp",
+                     radius_ratio=RADIUS_RATIO, duration=DURATION, target_dt=TARGET_DT, radius=RADIUS):
+    """(model, terms, duration, contact, final approach of the centres) of the Hertz-pair test."""
     from mpfem.contact.walls import RigidWall, WallMotion
     from mpfem.material.base import Elastic
     from mpfem.solver.model import PartInput, build_model
 
     R = radius
-    delta = approach_over_r * R
-    a_max = math.sqrt(0.5 * R * delta)
+    a_max = radius_ratio * R
+    delta = 2.0 * radius_ratio**2 * R
     mat = Elastic(YOUNG, POISSON, DENSITY, name="mcc")
-    lower = contact_refined_sphere(R, mesh_size, 1.5 * a_max, center=(0.0, 0.0, -R))
-    upper = contact_refined_sphere(R, mesh_size, 1.5 * a_max, center=(0.0, 0.0, R))
+    zone = REFINE_RADIUS_FACTOR * a_max
+    lower = contact_refined_sphere(R, mesh_size, zone, center=(0.0, 0.0, -R))
+    upper = contact_refined_sphere(R, mesh_size, zone, center=(0.0, 0.0, R))
     parts = [PartInput("lower", lower, mat, element), PartInput("upper", upper, mat, element)]
-    probe = build_model(parts)
-    target = float(np.median(probe.element_stable_increments())) * 0.9
-    model = build_model(parts, mass_scaling={"target_dt": target})
-    duration = (loading_periods or LOADING_PERIODS) * 2.0 * R / mat.wave_speed()
-    # each wall moves by delta: the wall contacts take delta / 2 each (they equal the pair's half)
+    model = build_model(parts, mass_scaling={"target_dt": target_dt} if target_dt else None)
+    # each wall moves by delta: each wall contact takes delta / 2, the pair contact delta
     walls = [RigidWall("bottom", (0.0, 0.0, -2.0 * R), (0.0, 0.0, 1.0),
                        WallMotion(direction=np.array([0.0, 0.0, 1.0]), total=delta, duration=duration)),
              RigidWall("top", (0.0, 0.0, 2.0 * R), (0.0, 0.0, -1.0),
@@ -130,7 +134,7 @@ def two_sphere_setup(mesh_size, penalty_scale=DEFAULT_PENALTY_SCALE, element="te
     return model, walls + [contact], duration, contact, delta
 
 
-def run_hertz_pair(mesh_size, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4", samples=60, **kw) -> dict:
+def run_hertz_pair(mesh_size, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4-anp", samples=60, **kw) -> dict:
     """Run the two-sphere test; returns the force-approach curve, the errors and the costs."""
     from mpfem.solver.simulation import Simulation
 
@@ -154,8 +158,7 @@ def run_hertz_pair(mesh_size, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4
         bottom = terms[0].record()["displacement"][2]
         curve["wall_approach"].append(float(bottom - (wl @ state.x[sl, 2] - zl0)))
 
-    dt_est = float(np.min(model.element_stable_increments()))
-    every = max(1, int(duration / dt_est / samples / 2))
+    every = max(1, int(duration / (0.9 * _contact_dt(model, contact)) / samples))
     start = time.perf_counter()
     result = Simulation(model, terms, duration=duration, history_every=every, progress=probe).run()
     wall_s = time.perf_counter() - start
@@ -183,10 +186,15 @@ def run_hertz_pair(mesh_size, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4
     }
 
 
+def _contact_dt(model, contact) -> float:
+    contact.bind(model)
+    return min(contact.stable_dt(model), float(np.min(model.element_stable_increments())))
+
+
 ROW_KEYS = ("mesh_size", "elements", "steps", "wall_s", "force_rel_error", "rms_rel_error")
 
 
-def hertz_pair_rows(sizes=DEFAULT_SIZES, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4") -> list[dict]:
+def hertz_pair_rows(sizes=DEFAULT_SIZES, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4-anp") -> list[dict]:
     """One row per contact mesh size (mm): the ``mpfem verify hertz`` keys, plus the
     quasi-static indicator, the penetration and the energy balance of the run."""
     rows = []
