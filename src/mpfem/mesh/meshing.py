@@ -66,7 +66,7 @@ def surface_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 
 def mesh_surface(vertices, faces, size: float, *, remesh: bool = True, refine_points=None,
                  refine_size: float | None = None, refine_distance: float | None = None,
-                 field: str = "surface") -> MeshedParticle:
+                 optimize_netgen: bool = True, field: str = "surface") -> MeshedParticle:
     """Tetrahedralise the closed surface (``vertices`` (n, 3) mm, ``faces`` (k, 3), outward).
 
     ``size`` is the target element edge (mm). Returns the checked, positively oriented
@@ -116,6 +116,10 @@ def mesh_surface(vertices, faces, size: float, *, remesh: bool = True, refine_po
         gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0 if remesh else 1)
         gmsh.option.setNumber("Mesh.Algorithm3D", GMSH_ALGORITHM_3D)
         gmsh.option.setNumber("Mesh.Optimize", 1)
+        # Netgen's optimiser removes the worst slivers: on a sphere at h = R/4 the minimum radius
+        # ratio rises from 0.29 to 0.54 and the minimum dihedral angle from 12 to 27 degrees, for
+        # about twice the meshing time. The stable explicit time step grows with the worst element.
+        gmsh.option.setNumber("Mesh.OptimizeNetgen", 1 if optimize_netgen else 0)
         if refine:
             from scipy.spatial import cKDTree
 
