@@ -19,12 +19,14 @@ def colliding_spheres(meshes, speed=2000.0, element="tet4"):
                         PartInput("b", b, MCC, element, velocity=(0.0, 0.0, -speed))])
 
 
-def stacked_blocks(divisions=4, base_divisions=None, gap=0.0):
-    """A 1 x 1 x 0.5 mm block above a 2 x 2 x 0.5 mm base (top face at z = 0.5), gap mm apart."""
+def stacked_blocks(divisions=4, base_divisions=None, gap=0.0, offset=0.0):
+    """A 1 x 1 x 0.5 mm block above a 2 x 2 x 0.5 mm base (top face at z = 0.5), gap mm apart,
+    shifted by ``offset`` mm in x and y (e.g. half a base cell, so that no base node lies on
+    the block's side planes)."""
     n = divisions
     nb = base_divisions or 2 * n
     base = box((2.0, 2.0, 0.5), (nb, nb, max(1, nb // 4)), origin=(-1.0, -1.0, 0.0))
-    block = box((1.0, 1.0, 0.5), (n, n, max(1, n // 2)), origin=(-0.5, -0.5, 0.5 + gap))
+    block = box((1.0, 1.0, 0.5), (n, n, max(1, n // 2)), origin=(-0.5 + offset, -0.5 + offset, 0.5 + gap))
     return base, block
 
 

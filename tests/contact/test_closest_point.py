@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from mpfem.contact import _kernels as CK
+from mpfem.contact.penalty import _edge_neighbours, _vertex_triangles
 
 
 def _reference_closest(p, a, b, c):
@@ -50,7 +51,9 @@ def _nearest_gap(p, X, tris):
     k = np.ones(tris.shape[0])
     p_tri = np.full(1, -1)
     p_w, p_f, p_g, p_e = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.zeros(1)
-    CK.pairs_frictionless(slaves, x, tris, cand_ptr, cand_tri, k, np.ones(1), p_tri, p_w, p_f, p_g, p_e)
+    vt_ptr, vt_tri = _vertex_triangles(tris, X.shape[0])
+    CK.pairs_frictionless(slaves, x, tris, _edge_neighbours(tris), tris, vt_ptr, vt_tri, cand_ptr, cand_tri, k,
+                          np.ones(1), p_tri, p_w, p_f, p_g, p_e)
     return p_g[0], p_f[0] / max(-p_g[0], 1e-300)
 
 

@@ -8,6 +8,9 @@ tris            (k, 3) int64 outward surface triangles of the contacting parts (
 slaves          (s,) int64 surface nodes of the contacting parts (slave nodes)
 cand_ptr/tri    CSR slave -> candidate master triangles, built by the broad phase
 k_tri           (k,) penalty stiffness of each master facet, N/mm
+tri_nbr         (k, 3) int64 the facet across edge (v0 v1), (v1 v2), (v2 v0) of each facet, -1 if none
+tri_local       (k, 3) int64 the slave index of each facet vertex
+vt_ptr/vt_tri   CSR slave index -> facets around that node (for vertex pseudo-normals)
 k_node          (s,) penalty stiffness of each slave node (the largest of its own facets'); a pair
                 uses k = min(k_tri[t], k_node[i]), so that the spring is bounded by both sides' own
                 mesh (LS-DYNA's SOFT=0 rule) and the stable increment has a local bound
@@ -21,10 +24,14 @@ Gap and contact normal of a slave node p with closest point c on a facet of unit
 n_f, d = p - c::
 
     face region:          g = d . n_f,                  n = n_f
-    edge/vertex region:   g = sign(d . n_f) |d|,        n = sign(d . n_f) d / |d|
+    edge/vertex region:   g = sign(d . n_p) |d|,        n = sign(d . n_p) d / |d|
 
-At a face/edge boundary d is parallel to n_f, so g and n are continuous there: a node sliding
-over a convex edge sees its normal turn smoothly from one facet's normal to the next. Each slave
+n_p the pseudo-normal of the edge (sum of its two facets' normals) or of the vertex (the
+facet normals around it weighted by their angles at it; Baerentzen & Aanaes 2005): with it the
+sign tells inside from outside exactly for a closed surface, where the facet normal alone
+misreads a node beside a convex edge as penetrating. At a face/edge boundary d is parallel to
+n_f, so g and n are continuous there: a node sliding over a convex edge sees its normal turn
+smoothly from one facet's normal to the next. Each slave
 node keeps only its nearest candidate facet (smallest |d|, ties to the lower candidate index),
 so it is never pushed twice by two adjacent facets.
 
@@ -111,7 +118,57 @@ def closest_point(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
 
 
 @nb.njit(cache=True, inline="always")
-def _nearest(i, a, x, tris, cand_ptr, cand_tri):
+def _unit_normal(x, tris, t):
+    i0 = tris[t, 0]
+    i1 = tris[t, 1]
+    i2 = tris[t, 2]
+    e1x = x[i1, 0] - x[i0, 0]
+    e1y = x[i1, 1] - x[i0, 1]
+    e1z = x[i1, 2] - x[i0, 2]
+    e2x = x[i2, 0] - x[i0, 0]
+    e2y = x[i2, 1] - x[i0, 1]
+    e2z = x[i2, 2] - x[i0, 2]
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    return nx / nn, ny / nn, nz / nn
+
+
+@nb.njit(cache=True)
+def _vertex_pseudo_normal(x, tris, vt_ptr, vt_tri, tri_local, sv):
+    """Angle-weighted normal of the facets around slave index sv (not normalised)."""
+    px = 0.0
+    py = 0.0
+    pz = 0.0
+    for q in range(vt_ptr[sv], vt_ptr[sv + 1]):
+        t = vt_tri[q]
+        j = 0
+        for m in range(3):
+            if tri_local[t, m] == sv:
+                j = m
+        a = tris[t, j]
+        b = tris[t, (j + 1) % 3]
+        c = tris[t, (j + 2) % 3]
+        ux = x[b, 0] - x[a, 0]
+        uy = x[b, 1] - x[a, 1]
+        uz = x[b, 2] - x[a, 2]
+        wx = x[c, 0] - x[a, 0]
+        wy = x[c, 1] - x[a, 1]
+        wz = x[c, 2] - x[a, 2]
+        uu = ux * ux + uy * uy + uz * uz
+        ww = wx * wx + wy * wy + wz * wz
+        cosang = (ux * wx + uy * wy + uz * wz) / math.sqrt(uu * ww)
+        ang = math.acos(min(1.0, max(-1.0, cosang)))
+        nx, ny, nz = _unit_normal(x, tris, t)
+        px += ang * nx
+        py += ang * ny
+        pz += ang * nz
+    return px, py, pz
+
+
+@nb.njit(cache=True, inline="always")
+def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_tri):
     """Nearest candidate facet of slave node a: (tri, wa, wb, wc, gap, nx, ny, nz); tri -1 if none."""
     px = x[a, 0]
     py = x[a, 1]
@@ -145,38 +202,38 @@ def _nearest(i, a, x, tris, cand_ptr, cand_tri):
     i0 = tris[best, 0]
     i1 = tris[best, 1]
     i2 = tris[best, 2]
-    e1x = x[i1, 0] - x[i0, 0]
-    e1y = x[i1, 1] - x[i0, 1]
-    e1z = x[i1, 2] - x[i0, 2]
-    e2x = x[i2, 0] - x[i0, 0]
-    e2y = x[i2, 1] - x[i0, 1]
-    e2z = x[i2, 2] - x[i0, 2]
-    nx = e1y * e2z - e1z * e2y
-    ny = e1z * e2x - e1x * e2z
-    nz = e1x * e2y - e1y * e2x
-    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
-    nx /= nn
-    ny /= nn
-    nz /= nn
+    nx, ny, nz = _unit_normal(x, tris, best)
     dx = px - (bwa * x[i0, 0] + bwb * x[i1, 0] + bwc * x[i2, 0])
     dy = py - (bwa * x[i0, 1] + bwb * x[i1, 1] + bwc * x[i2, 1])
     dz = pz - (bwa * x[i0, 2] + bwb * x[i1, 2] + bwc * x[i2, 2])
-    dn = dx * nx + dy * ny + dz * nz
     if breg == 0:
-        return best, bwa, bwb, bwc, dn, nx, ny, nz
+        return best, bwa, bwb, bwc, dx * nx + dy * ny + dz * nz, nx, ny, nz
     dist = math.sqrt(bd2)
     if dist == 0.0:
         return best, bwa, bwb, bwc, 0.0, nx, ny, nz
-    s = 1.0 if dn >= 0.0 else -1.0
+    if breg <= 3:
+        qx = nx
+        qy = ny
+        qz = nz
+        nb_ = tri_nbr[best, breg - 1]
+        if nb_ >= 0:
+            mx, my, mz = _unit_normal(x, tris, nb_)
+            qx += mx
+            qy += my
+            qz += mz
+    else:
+        qx, qy, qz = _vertex_pseudo_normal(x, tris, vt_ptr, vt_tri, tri_local, tri_local[best, breg - 4])
+    s = 1.0 if dx * qx + dy * qy + dz * qz >= 0.0 else -1.0
     return best, bwa, bwb, bwc, s * dist, s * dx / dist, s * dy / dist, s * dz / dist
 
 
 @nb.njit(cache=True, parallel=True)
-def pairs_frictionless(slaves, x, tris, cand_ptr, cand_tri, k_tri, k_node, p_tri, p_w, p_f, p_g, p_e):
+def pairs_frictionless(slaves, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_tri, k_tri, k_node,
+                       p_tri, p_w, p_f, p_g, p_e):
     """Per-slave normal penalty forces into the pair buffers (slave-parallel)."""
     for i in prange(slaves.shape[0]):
         a = slaves[i]
-        t, wa, wb, wc, g, nx, ny, nz = _nearest(i, a, x, tris, cand_ptr, cand_tri)
+        t, wa, wb, wc, g, nx, ny, nz = _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_tri)
         p_g[i] = g
         if t < 0 or g >= 0.0:
             p_tri[i] = -1
@@ -195,8 +252,8 @@ def pairs_frictionless(slaves, x, tris, cand_ptr, cand_tri, k_tri, k_node, p_tri
 
 
 @nb.njit(cache=True, parallel=True)
-def pairs_coulomb(slaves, x, v, dt, tris, tri_part, cand_ptr, cand_tri, k_tri, k_node, mu, tau_max, area,
-                  ft, ft_part, p_tri, p_w, p_f, p_g, p_e, p_d):
+def pairs_coulomb(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, tri_part, cand_ptr, cand_tri,
+                  k_tri, k_node, mu, tau_max, area, ft, ft_part, p_tri, p_w, p_f, p_g, p_e, p_d):
     """Per-slave penalty + Coulomb friction forces into the pair buffers (slave-parallel).
 
     ft (s, 3), ft_part (s,): the tangential force of each slave node and the part of the master
@@ -204,7 +261,7 @@ def pairs_coulomb(slaves, x, v, dt, tris, tri_part, cand_ptr, cand_tri, k_tri, k
     """
     for i in prange(slaves.shape[0]):
         a = slaves[i]
-        t, wa, wb, wc, g, nx, ny, nz = _nearest(i, a, x, tris, cand_ptr, cand_tri)
+        t, wa, wb, wc, g, nx, ny, nz = _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_tri)
         p_g[i] = g
         if t < 0 or g >= 0.0:
             p_tri[i] = -1

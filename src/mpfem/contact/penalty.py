@@ -120,6 +120,10 @@ class ParticleContact:
         self.k_tri = np.ascontiguousarray(
             self.penalty_scale * model.bulk_modulus_of_elements(owner) * area**2 / model.volume0[owner])
         slaves, inverse = np.unique(tris, return_inverse=True)
+        inverse = inverse.reshape(-1, 3)
+        self.tri_local = np.ascontiguousarray(inverse, dtype=np.int64)
+        self.tri_nbr = _edge_neighbours(inverse)
+        self.vt_ptr, self.vt_tri = _vertex_triangles(inverse, slaves.size)
         self.slaves = np.ascontiguousarray(slaves, dtype=np.int64)
         self.slave_part = np.ascontiguousarray(model.node_part[self.slaves], dtype=np.int64)
         self.area = np.ascontiguousarray(np.bincount(inverse.ravel(), weights=np.repeat(area / 3.0, 3),
@@ -128,6 +132,7 @@ class ParticleContact:
         if skin is None:
             skin = DEFAULT_SKIN_FRACTION * float(np.median(edges)) if tris.size else 0.0
         self.skin_used = skin
+        self._topology = (self.tri_nbr, self.tri_local, self.vt_ptr, self.vt_tri)
         self.search = BroadPhase(tris, tri_part, self.slaves, self.slave_part, allowed, skin)
         s = self.slaves.size
         self.p_tri = np.full(s, -1, dtype=np.int64)
@@ -140,7 +145,7 @@ class ParticleContact:
             self.ft = np.zeros((s, 3))
             self.ft_part = np.full(s, -1, dtype=np.int64)
         k_node = np.zeros(s)
-        np.maximum.at(k_node, inverse.reshape(-1, 3), self.k_tri[:, None])
+        np.maximum.at(k_node, inverse, self.k_tri[:, None])
         self.k_node = np.ascontiguousarray(k_node)
         self._E = 0.0
         self._FD = 0.0
@@ -162,13 +167,13 @@ class ParticleContact:
         self.search.update(state.x)
         cp, ct = self.search.cand_ptr, self.search.cand_tri
         if self.friction > 0.0:
-            CK.pairs_coulomb(self.slaves, state.x, state.v, state.dt, self.tris, self.tri_part, cp, ct,
-                             self.k_tri, self.k_node, self.friction, self.tau_max or 0.0, self.area, self.ft,
+            CK.pairs_coulomb(self.slaves, state.x, state.v, state.dt, self.tris, *self._topology, self.tri_part,
+                             cp, ct, self.k_tri, self.k_node, self.friction, self.tau_max or 0.0, self.area, self.ft,
                              self.ft_part, self.p_tri, self.p_w, self.p_f, self.p_g, self.p_e, self.p_d)
             self._FD += CK.sum_active(self.p_tri, self.p_d)
         else:
-            CK.pairs_frictionless(self.slaves, state.x, self.tris, cp, ct, self.k_tri, self.k_node, self.p_tri,
-                                  self.p_w, self.p_f, self.p_g, self.p_e)
+            CK.pairs_frictionless(self.slaves, state.x, self.tris, *self._topology, cp, ct, self.k_tri, self.k_node,
+                                  self.p_tri, self.p_w, self.p_f, self.p_g, self.p_e)
         energy, n_active, pen, frac = CK.scatter(self.slaves, self.tris, self.tri_size, self.p_tri, self.p_w,
                                                  self.p_f, self.p_g, self.p_e, state.force)
         self._E = energy
@@ -209,8 +214,8 @@ class ParticleContact:
         s = self.slaves.size
         p_tri = np.full(s, -1, dtype=np.int64)
         p_w, p_f, p_g, p_e = np.zeros((s, 3)), np.zeros((s, 3)), np.zeros(s), np.zeros(s)
-        CK.pairs_frictionless(self.slaves, x, self.tris, search.cand_ptr, search.cand_tri, self.k_tri, self.k_node,
-                              p_tri, p_w, p_f, p_g, p_e)
+        CK.pairs_frictionless(self.slaves, x, self.tris, *self._topology, search.cand_ptr, search.cand_tri,
+                              self.k_tri, self.k_node, p_tri, p_w, p_f, p_g, p_e)
         _, n_active, pen, frac = CK.scatter(self.slaves, self.tris, self.tri_size, p_tri, p_w, p_f, p_g, p_e,
                                             np.zeros((model.n_nodes, 3)))
         return {"pairs": int(n_active), "max_penetration": float(pen), "max_penetration_fraction": float(frac)}
@@ -223,3 +228,31 @@ class ParticleContact:
         out = np.zeros((len(model.parts), 3))
         np.add.at(out, model.node_part, f)
         return out
+
+
+def _edge_neighbours(tri_local: np.ndarray) -> np.ndarray:
+    """(k, 3) the facet across edge (v0 v1), (v1 v2), (v2 v0) of each facet; -1 on an open edge."""
+    k = tri_local.shape[0]
+    nbr = np.full((k, 3), -1, dtype=np.int64)
+    if k == 0:
+        return nbr
+    a = tri_local[:, [0, 1, 2]].ravel()
+    b = tri_local[:, [1, 2, 0]].ravel()
+    key = np.minimum(a, b) * (int(tri_local.max()) + 1) + np.maximum(a, b)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    same = np.flatnonzero(ks[1:] == ks[:-1])
+    for i in same:  # closed manifold surfaces: each edge is shared by exactly two facets
+        e1, e2 = order[i], order[i + 1]
+        nbr[e1 // 3, e1 % 3] = e2 // 3
+        nbr[e2 // 3, e2 % 3] = e1 // 3
+    return nbr
+
+
+def _vertex_triangles(tri_local: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSR node (slave index) -> facets around it."""
+    flat = tri_local.ravel()
+    order = np.argsort(flat, kind="stable")
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(flat, minlength=n), out=ptr[1:])
+    return ptr, np.ascontiguousarray(order // 3, dtype=np.int64)

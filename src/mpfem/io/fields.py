@@ -6,7 +6,6 @@ Cauchy), mean stress (MPa), equivalent plastic strain (J2 parts; 0 elsewhere).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -20,27 +19,16 @@ class FieldWriter:
         self.entries: list[tuple[float, str]] = []
 
     def cell_fields(self, state) -> dict[str, np.ndarray]:
+        from mpfem.solver.stress import cauchy_stress, von_mises
+
         model = self.model
-        m = model.n_elements
-        vm = np.zeros(m)
-        mean = np.zeros(m)
-        eqps = np.zeros(m)
-        p = state.x[model.tets]
-        vol = np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0])) / 6.0
-        J = vol / model.volume0
+        sigma = cauchy_stress(model, state)
+        eqps = np.zeros(model.n_elements)
         for g, sv in zip(model.groups, state.statevars):
-            sl = slice(g.elem_start, g.elem_stop)
             if sv is not None:
-                s = sv[:, :6]
-                ss = np.sum(s[:, :3] ** 2, axis=1) + 2.0 * np.sum(s[:, 3:] ** 2, axis=1)
-                vm[sl] = math.sqrt(1.5) * np.sqrt(ss) / J[sl]
-                eqps[sl] = sv[:, 6]
-            else:
-                vm[sl] = _elastic_von_mises(model, state, sl, J[sl])
-            Kb = model.mat_K[model.elem_mat[sl]]
-            mean[sl] = Kb * np.log(np.clip(J[sl], 1e-300, None)) / J[sl]
-        return {"part": model.elem_part.astype(np.float64), "von_mises": vm, "mean_stress": mean,
-                "equivalent_plastic_strain": eqps}
+                eqps[g.elem_start:g.elem_stop] = sv[:, 6]
+        return {"part": model.elem_part.astype(np.float64), "von_mises": von_mises(sigma),
+                "mean_stress": sigma[:, :3].mean(axis=1), "equivalent_plastic_strain": eqps}
 
     def write(self, state) -> Path:
         import meshio
@@ -65,15 +53,3 @@ class FieldWriter:
     def close(self) -> None:
         if self.entries:
             self._write_pvd()
-
-
-def _elastic_von_mises(model, state, sl, J):
-    tets = model.tets[sl]
-    p = state.x[tets]
-    D = np.transpose(p[:, 1:] - p[:, :1], (0, 2, 1))
-    F = D @ model.dref_inv[sl].reshape(-1, 3, 3)
-    b = F @ np.transpose(F, (0, 2, 1))
-    mu = model.mat_mu[model.elem_mat[sl]]
-    dev = b - np.trace(b, axis1=1, axis2=2)[:, None, None] / 3.0 * np.eye(3)
-    s = (mu * J ** (-5.0 / 3.0))[:, None, None] * dev
-    return np.sqrt(1.5 * np.einsum("ijk,ijk->i", s, s))
