@@ -1,0 +1,93 @@
+"""Coulomb friction between particles: a block pushed over a base (mu = 0.2)."""
+
+import numpy as np
+import pytest
+
+from contact_setups import MCC, stacked_blocks
+from mpfem.contact.penalty import ParticleContact
+from mpfem.contact.walls import RigidWall, WallMotion
+from mpfem.solver.model import PartInput, build_model
+from mpfem.solver.simulation import Simulation
+
+MU = 0.2
+PRESS_TIME = 1.0e-5  # s: the top wall presses the block down (smooth step), N ~ 1 N
+PUSH_SPEED = 300.0  # mm/s: the pusher wall's constant speed
+PUSH_END = 3.0e-5  # s: the pusher stops here
+DURATION = 5.0e-5
+
+
+@pytest.fixture(scope="module")
+def pushed_block():
+    """Block (1 x 1 x 0.5 mm, offset half a base cell so that no base node lies on its side
+    planes) pressed onto a base by a frictionless top wall, then pushed in x by a frictionless
+    wall at constant speed from t ~ PRESS_TIME to PUSH_END; a fixed wall holds the base in x."""
+    base, block = stacked_blocks(divisions=4, offset=0.125)
+    model = build_model([PartInput("base", base, MCC, "tet4"), PartInput("block", block, MCC, "tet4")])
+    contact = ParticleContact(friction=MU)
+    x0 = -0.375 - PUSH_SPEED * PRESS_TIME
+    walls = [RigidWall("bottom", (0, 0, 0), (0, 0, 1)),
+             RigidWall("top", (0, 0, 1.0), (0, 0, -1),
+                       WallMotion(direction=np.array([0, 0, -1.0]), total=5e-4, duration=PRESS_TIME)),
+             RigidWall("pusher", (x0, 0, 0), (1, 0, 0),
+                       WallMotion(direction=np.array([1.0, 0, 0]), total=PUSH_SPEED * PUSH_END, amplitude="linear",
+                                  duration=PUSH_END), parts=["block"]),
+             RigidWall("stop", (1.0, 0, 0), (-1, 0, 0), parts=["base"])]
+    ib = model.part_index("block")
+    pb, pa = model.parts[ib], model.parts[model.part_index("base")]
+    rec = {k: [] for k in ("t", "N", "F", "xrel", "ALLFD")}
+    snap = {}
+
+    def probe(state, energies):
+        f = contact.part_forces(model)[ib]
+        xb = np.average(state.x[pb.node_start:pb.node_stop, 0], weights=model.mass[pb.node_start:pb.node_stop])
+        xa = np.average(state.x[pa.node_start:pa.node_stop, 0], weights=model.mass[pa.node_start:pa.node_stop])
+        for k, v in zip(rec, (state.t, f[2], -f[0], xb - xa, energies["ALLFD"])):
+            rec[k].append(v)
+        if state.t > STICK_FROM and "pairs" not in snap:
+            snap["pairs"] = (contact.p_tri.copy(), contact.p_w.copy(), state.x.copy())
+
+    result = Simulation(model, walls + [contact], duration=DURATION, history_every=1, progress=probe).run()
+    return model, contact, result, {k: np.asarray(v) for k, v in rec.items()}, snap
+
+
+#: after the pusher stops, the block has come to rest on the base by this time
+STICK_FROM = 3.6e-5
+
+
+def test_friction_force_is_mu_times_normal_force_in_slip(pushed_block):
+    """While the block slides (pusher moving, after the ramp-up), the friction force on it is
+    mu N within 2 % at every step (N the contact normal force)."""
+    _, _, _, r = pushed_block[:4]
+    slip = (r["t"] > 1.2e-5) & (r["t"] < PUSH_END - 1e-6)
+    ratio = r["F"][slip] / r["N"][slip]
+    assert r["N"][slip].min() > 0.5  # pressed
+    assert np.all(np.abs(ratio / MU - 1.0) < 0.02)
+
+
+def test_friction_dissipation_equals_friction_work(pushed_block):
+    """ALLFD equals the work of the friction force on the block's slip relative to the base,
+    sum F dx_rel (trapezoid, centroids), within 3 % (the centroid slip includes the blocks'
+    elastic shear, the rest); ALLFD never decreases."""
+    _, _, result, r = pushed_block[:4]
+    work = np.sum(0.5 * (r["F"][1:] + r["F"][:-1]) * np.diff(r["xrel"]))
+    allfd = result.history["energy"]["ALLFD"][-1]
+    assert allfd == pytest.approx(work, rel=0.03)
+    assert np.all(np.diff(r["ALLFD"]) >= 0.0)
+
+
+def test_no_relative_motion_in_stick(pushed_block):
+    """Once the pusher has stopped and the block rests, the slave nodes stay on the same
+    material points of the master facets: their tangential drift from STICK_FROM to the end is
+    below 1 % of the distance slid before (elastic stick and edge micro-slip only)."""
+    _, contact, result, r, snap = pushed_block
+    p_tri, p_w, x_ref = snap["pairs"]
+    x = result.state.x
+    slid = r["xrel"][r["t"] < STICK_FROM][-1] - r["xrel"][0]
+    drift = []
+    for i in np.flatnonzero(p_tri >= 0):
+        t = p_tri[i]
+        now = x[contact.slaves[i]] - p_w[i] @ x[contact.tris[t]]
+        then = x_ref[contact.slaves[i]] - p_w[i] @ x_ref[contact.tris[t]]
+        drift.append(np.linalg.norm((now - then)[:2]))
+    assert slid > 0.005
+    assert max(drift) < 0.01 * slid
