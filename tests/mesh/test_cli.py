@@ -1,27 +1,18 @@
 """``mpfem mesh`` and ``mpfem packing``: table and JSON output, files written, one-line refusals."""
 
-import argparse
 import json
 
 import numpy as np
 import pytest
 
-from mpfem.errors import InputError
-from mpfem.mesh import _cli
 from mpfem.mesh.packing_io import read_packing
 from tests.mesh.conftest import icosphere, write_stl
 
 
 def run(argv):
-    """The mesh subcommands as ``mpfem.cli.main`` runs them: InputError -> one line, exit 2."""
-    parser = argparse.ArgumentParser(prog="mpfem")
-    _cli.register(parser.add_subparsers())
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except InputError as exc:
-        print(f"mpfem: error: {exc}")
-        return 2
+    from mpfem.cli import main
+
+    return main(argv)
 
 
 def test_mesh_stl_packing_json(tmp_path, capsys):
@@ -74,5 +65,5 @@ def test_unusable_input_exits_2_with_one_line(tmp_path, capsys, argv, message):
     (tmp_path / "notes.txt").write_text("hello")
     argv = [a.format(tmp=tmp_path) for a in argv]
     assert run(argv + ["--out", str(tmp_path / "o")]) == 2
-    out = capsys.readouterr().out.strip().splitlines()
-    assert len(out) == 1 and message in out[0]
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and err[0].startswith("mpfem: error:")

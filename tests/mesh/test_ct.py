@@ -147,3 +147,16 @@ def test_blank_volume_is_refused():
         segment(np.zeros((16, 16, 16), np.uint8), VOXEL)
     with pytest.raises(InputError, match="voxel"):
         segment(np.zeros((16, 16, 16), np.uint8), 0.0)
+
+
+def test_a_2_gb_volume_file_is_refused_before_it_is_read(tmp_path):
+    """A 1260^3 uint8 .npy (2.0 GB, stored sparse here) needs ~256 GB to segment at full resolution:
+    refused from its header alone, with the downsample factor that would fit."""
+    path = tmp_path / "big.npy"
+    header = np.lib.format.header_data_from_array_1_0(np.zeros((1, 1, 1), np.uint8))
+    header["shape"] = (1260, 1260, 1260)
+    with open(path, "wb") as fh:
+        np.lib.format.write_array_header_1_0(fh, header)
+        fh.truncate(fh.tell() + 1260 ** 3)
+    with pytest.raises(InputError, match=r"needs about .* GiB .* \(downsample by \d+"):
+        read_volume(path)

@@ -134,3 +134,14 @@ def test_decimation_keeps_volume_within_tolerance():
     assert abs(dv) < 0.01
     with pytest.raises(InputError, match="volume by"):
         decimate(trimesh.Trimesh(v, f), 60, volume_tolerance=0.001)
+
+
+def test_ascii_stl_reads_like_binary(tmp_path):
+    v, f = icosphere(2, R)
+    lines = ["solid ball"]
+    for t in v[f]:
+        lines += ["facet normal 0 0 0", " outer loop"] + [f"  vertex {x:.9g} {y:.9g} {z:.9g}" for x, y, z in t] \
+            + [" endloop", "endfacet"]
+    (tmp_path / "a.stl").write_text("\n".join(lines + ["endsolid ball"]) + "\n")
+    mesh, _ = load_stl(tmp_path / "a.stl")
+    assert abs(check_closed(mesh) / enclosed_volume(v, f) - 1) < EXACT
