@@ -160,3 +160,51 @@ def test_a_2_gb_volume_file_is_refused_before_it_is_read(tmp_path):
         fh.truncate(fh.tell() + 1260 ** 3)
     with pytest.raises(InputError, match=r"needs about .* GiB .* \(downsample by \d+"):
         read_volume(path)
+
+
+def test_ct_stl_with_merged_contacts_splits_into_the_known_particles(scan, tmp_path):
+    """The thesis's route: the scan exported as one STL (bodies merged at contacts, 1 surface per
+    cluster) -> the same 5 particles, within the same 5 % of their true volumes."""
+    import trimesh
+    from scipy import ndimage
+    from skimage.filters import threshold_otsu
+    from skimage.measure import marching_cubes
+
+    from mpfem.mesh.geometry import enclosed_volume
+    from mpfem.mesh.pipeline import surfaces_from_file
+
+    img = ndimage.gaussian_filter(scan.volume.astype(np.float32), 0.7)
+    img = np.pad(img, 1, constant_values=img.min())
+    v, f, _, _ = marching_cubes(img, threshold_otsu(img), spacing=(scan.voxel,) * 3)
+    body = trimesh.Trimesh(v[:, ::-1] - 0.5 * scan.voxel, f)
+    trimesh.repair.fix_normals(body)
+    assert body.body_count == 2
+    body.export(tmp_path / "scan.stl")
+    surfaces, *_ = surfaces_from_file(tmp_path / "scan.stl")
+    assert len(surfaces) == len(scan.granules)
+    for vv, ff in surfaces:
+        k = int(np.argmin(np.linalg.norm(scan.centroids - vv.mean(axis=0), axis=1)))
+        assert abs(enclosed_volume(vv, ff) / scan.volumes[k] - 1) < VOLUME_TOLERANCE
+
+
+@pytest.mark.slow
+def test_default_packing_survives_the_ct_round_trip(tmp_path):
+    """The 27 default granules rendered as a scan (voxel 0.03 mm, 14 per radius) -> 27 particles,
+    every volume within 5 % and centroid within a voxel (the default packing's gaps are 0.005 mm,
+    far below a voxel, so every contact is merged in the scan)."""
+    import importlib.util
+
+    from mpfem.mesh.packing import random_packing
+    from mpfem.mesh.packing_io import default_packing_path
+
+    spec = importlib.util.spec_from_file_location("make_default", default_packing_path() / "make_default.py")
+    make_default = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(make_default)
+    g = random_packing(**make_default.PARAMS)
+    scan = synthetic_ct(g.granules, g.box_min, g.box_max, 0.03, seed=1)
+    surfaces, _ = volume_to_surfaces(scan.volume, scan.voxel)
+    assert len(surfaces) == len(g.granules)
+    for s in surfaces:
+        k = int(np.argmin(np.linalg.norm(scan.centroids - s.centroid, axis=1)))
+        assert abs(s.volume / scan.volumes[k] - 1) < VOLUME_TOLERANCE
+        assert np.linalg.norm(s.centroid - scan.centroids[k]) < scan.voxel

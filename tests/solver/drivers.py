@@ -43,3 +43,16 @@ def rotation_z(theta):
 def to_matrix(v6):
     xx, yy, zz, xy, yz, zx = v6
     return np.array([[xx, xy, zx], [xy, yy, yz], [zx, yz, zz]])
+
+
+#: A small J2 scene (a cube squeezed between two walls) that tests edit into bad or extreme variants.
+BASE = {
+    "material": {"mcc": {"model": "j2", "E": 1500.0, "nu": 0.35, "density": 1.48e-9,
+                         "hardening": [[0.0, 45.0], [0.5, 100.0]]}},
+    "part": [{"name": "cube", "material": "mcc", "box": {"lengths": [1.0, 1.0, 1.0], "divisions": [2, 2, 2]}}],
+    "wall": [{"name": "top", "point": [0.0, 0.0, 1.0], "normal": [0.0, 0.0, -1.0],
+              "displacement": {"direction": [0.0, 0.0, -1.0], "total": 0.01}},
+             {"name": "bottom", "point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]}],
+    "solver": {"duration": 2.0e-6},
+    "output": {"history_every": 10},
+}

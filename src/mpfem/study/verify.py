@@ -7,6 +7,11 @@ poles (``contact_size`` within ``REFINE_RADIUS_FACTOR * a_max`` of each pole). M
 target increment keeps the run cheap; the quasi-static indicator ALLKE/ALLIE is reported with
 each row so that the accuracy is not bought by dynamics.
 
+Reference: Hertz at each contact plus the finite-sphere compliance between the two contacts
+(``mpfem.study.reference.platen_sphere_force``); the plain half-space Hertz curve is 17 % softer
+at a/R = 0.25 because it ignores that the sphere's centre is only R from each contact, and its
+error is reported too (``half_space_hertz_rel_error``).
+
 Errors: ``force_rel_error`` at the final approach (a/R = ``radius_ratio``), and
 ``rms_rel_error`` over the loading curve for approaches above ``RMS_FROM`` of the final one
 (below, the force is a few mN and the faceted pole dominates the relative error).
@@ -18,7 +23,7 @@ import time
 
 import numpy as np
 
-from mpfem.study.reference import hertz_approach_for_radius_ratio, hertz_force
+from mpfem.study.reference import hertz_approach_for_radius_ratio, hertz_force, platen_sphere_force
 
 RADIUS = 0.45  # mm
 YOUNG = 1500.0  # MPa
@@ -62,14 +67,17 @@ def hertz_scene(contact_size: float, bulk_size: float | None = None, duration: f
     }
 
 
-def hertz_errors(result, rigid_partner: bool = True, wall: str = "top", radius: float = RADIUS):
-    """(final relative force error, RMS relative error over the curve, approach, FE force, Hertz force)."""
+def hertz_errors(result, wall: str = "top", radius: float = RADIUS, finite_sphere: bool = True):
+    """(final relative force error, RMS relative error over the curve, approach, FE force,
+    reference force). The reference is Hertz with the finite-sphere term
+    (``platen_sphere_force``) or, with ``finite_sphere=False``, the half-space Hertz formula."""
     w = result.history["walls"][wall]
     approach = np.abs(w["displacement"][:, 2])
     force = np.abs(w["force"][:, 2])
-    if not rigid_partner:
-        approach = approach * 2.0
-    ref = hertz_force(approach, radius, YOUNG, POISSON, rigid_partner=rigid_partner)
+    if finite_sphere:
+        ref = platen_sphere_force(approach, radius, YOUNG, POISSON)
+    else:
+        ref = hertz_force(approach, radius, YOUNG, POISSON)
     final = float(force[-1] / ref[-1] - 1.0)
     sel = approach >= RMS_FROM * approach[-1]
     rms = float(np.sqrt(np.mean((force[sel] / ref[sel] - 1.0) ** 2)))
@@ -85,10 +93,11 @@ def hertz_rows(sizes=DEFAULT_SIZES, duration: float = 1.0e-4, target_dt: float |
         t0 = time.perf_counter()
         result = mpfem.run(mpfem.Scene.from_dict(hertz_scene(h, duration=duration, target_dt=target_dt)))
         final, rms, *_ = hertz_errors(result)
+        half_space, *_ = hertz_errors(result, finite_sphere=False)
         s = result.summary
         rows.append({"mesh_size": h, "elements": s["elements"], "steps": s["steps"],
                      "wall_s": time.perf_counter() - t0, "run_s": s["wall_s"], "force_rel_error": final,
-                     "rms_rel_error": rms, "max_ke_ie_ratio": s["max_ke_ie_ratio"],
+                     "rms_rel_error": rms, "half_space_hertz_rel_error": half_space, "max_ke_ie_ratio": s["max_ke_ie_ratio"],
                      "energy_balance_error": s["energy_balance_error"], "dt": s["dt"],
                      "added_mass_fraction": s["added_mass_fraction"]})
     return rows
