@@ -3,10 +3,12 @@
 Algorithm (compression with overlap relaxation, in the spirit of Jodrey & Tory 1985): the granules
 (random radii and shapes, fixed random orientations) are first placed by random sequential addition
 in a dilute box. The box is then shrunk step by step, every centre scaled affinely with it, and the
-overlaps that a step creates are removed by repeated projection: each overlapping pair is pushed
-apart along the line of centres, each granule pushed back inside the walls. A step whose overlaps
+overlaps that a step creates are removed (see below). A step whose overlaps
 cannot be removed is undone and the step halved; the packing is jammed when the step falls below
-``min_step``, or finished when the target density is reached. Particles are never shrunk.
+``MIN_STEP``, or finished when the target density is reached. Particles are never shrunk.
+Overlaps are removed by minimising E = sum max(0, o_ij)^2 (o_ij below) over the centres with
+L-BFGS-B, the walls as bounds on the centres. The box first shrinks in all three directions, then
+one direction at a time (edge ratios up to ``max_aspect``), so it adapts to the arrangement.
 
 Non-overlap is exact for the triangulated surfaces that are returned (and meshed): with the support
 function h_i(u) = max_v (x_v - c_i) . u over the vertices of granule i, two granules with centre
@@ -41,11 +43,13 @@ RADIUS_TRUNCATION = 2.0
 #: Density of the dilute start.
 START_DENSITY = 0.15
 #: Compression: first relative shrink of the box edge per step, smallest step before "jammed",
-#: projection sweeps allowed per step, extra push (relative) beyond the exact overlap.
+#: L-BFGS iterations allowed per step, and the relative margin the relaxation aims beyond the gap.
 FIRST_STEP = 0.02
 MIN_STEP = 2e-4
-MAX_SWEEPS = 200
-OVERPUSH = 0.05
+MAX_RELAX_ITERATIONS = 200
+RELAX_MARGIN = 0.05
+#: ... plus this fraction of the mean bounding radius (mm per mm), so that a zero gap is kept too.
+RELAX_MARGIN_PER_RADIUS = RELAX_MARGIN * 1e-3
 #: Random sequential addition: attempts per granule before giving up.
 RSA_ATTEMPTS = 10000
 
@@ -87,7 +91,6 @@ def _pair_overlaps(c, rel, bound, gap, with_gradient=False):
     d = c[j] - c[i]
     dist = np.maximum(np.linalg.norm(d, axis=1), 1e-300)
     u = d / dist[:, None]
-    p = np.arange(len(i))
     vi = rel[i, np.einsum("pvk,pk->pv", rel[i], u).argmax(axis=1)] if len(i) else np.empty((0, 3))
     vj = rel[j, np.einsum("pvk,pk->pv", rel[j], -u).argmax(axis=1)] if len(i) else np.empty((0, 3))
     w = vi - vj
@@ -96,11 +99,10 @@ def _pair_overlaps(c, rel, bound, gap, with_gradient=False):
         return i, j, o
     wu = np.einsum("pk,pk->p", w, u)
     grad_j = (w - wu[:, None] * u) / dist[:, None] - u
-    del p
     return i, j, o, grad_j
 
 
-def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, sweeps):
+def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_iter):
     """Remove overlaps: minimise E = sum max(0, o_ij)^2 over the centres with the walls as bounds
     (L-BFGS-B), aiming at a slightly larger gap so that the exact check below passes.
 
@@ -111,7 +113,7 @@ def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, sweep
     hi = box_max - wall_gap - hi_ext
     if np.any(lo > hi):
         return c, False
-    aim = gap * (1.0 + OVERPUSH) + OVERPUSH * 1e-3 * bound.mean()
+    aim = gap * (1.0 + RELAX_MARGIN) + RELAX_MARGIN_PER_RADIUS * bound.mean()
     n = len(c)
 
     def energy(x):
@@ -126,8 +128,8 @@ def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, sweep
 
     x0 = np.clip(c, lo, hi).ravel()
     res = minimize(energy, x0, jac=True, method="L-BFGS-B",
-                   bounds=list(zip(np.repeat(lo, 1).ravel(), hi.ravel())),
-                   options=dict(maxiter=sweeps, ftol=0.0, gtol=0.0))
+                   bounds=list(zip(lo.ravel(), hi.ravel())),
+                   options=dict(maxiter=max_iter, ftol=0.0, gtol=0.0))
     c = np.clip(res.x.reshape(n, 3), lo, hi)
     _, _, o = _pair_overlaps(c, rel, bound, gap)
     return c, not np.any(o > 0)
@@ -197,7 +199,8 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
                 steps[axes] *= 0.5
                 continue
             moved = c * (trial / edges)
-            moved, ok = _relax(moved, rel, bound, lo_ext, hi_ext, box_min, trial, particle_gap, wall_gap, MAX_SWEEPS)
+            moved, ok = _relax(moved, rel, bound, lo_ext, hi_ext, box_min, trial, particle_gap, wall_gap,
+                               MAX_RELAX_ITERATIONS)
             if ok:
                 c, edges, progressed = moved, trial, True
                 if box is None and solid / edges.prod() >= target_density:
