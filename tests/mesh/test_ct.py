@@ -123,6 +123,14 @@ def test_volume_files_read_and_downsample(tmp_path):
     tifffile.imwrite(tmp_path / "v.tif", vol)
     got, _ = read_volume(tmp_path / "v.tif")
     assert np.array_equal(got, vol)
+    tifffile.imwrite(tmp_path / "z.tif", vol, compression="zlib")  # read page by page
+    got, _ = read_volume(tmp_path / "z.tif")
+    assert np.array_equal(got, vol)
+    (tmp_path / "slices").mkdir()
+    for k in range(vol.shape[0]):
+        tifffile.imwrite(tmp_path / "slices" / f"s{k:03d}.tif", vol[k])
+    got, _ = read_volume(tmp_path / "slices")
+    assert np.array_equal(got, vol)
 
 
 @pytest.mark.parametrize("make, message", [

@@ -136,6 +136,21 @@ class _SliceStack:
         return np.stack([tifffile.imread(f) for f in files])
 
 
+class _TiffPages:
+    """The pages of a (compressed) tiff stack as a lazily read (z, y, x) array."""
+
+    def __init__(self, tif, shape):
+        self.tif, self.shape = tif, tuple(shape)
+        self.dtype = tif.pages[0].dtype
+
+    def __getitem__(self, sl):
+        try:
+            return np.stack([np.reshape(self.tif.pages[k].asarray(), self.shape[1:])
+                             for k in range(*sl.indices(self.shape[0]))])
+        except Exception as exc:  # tifffile raises several kinds on truncated data
+            raise ValueError(f"tiff page unreadable: {exc}") from None
+
+
 def _open_volume(path: Path, dataset: str | None, field: str):
     """(array-like (z, y, x), voxel mm from the file or None, closer)."""
     suffix = path.suffix.lower()
@@ -192,6 +207,9 @@ def _open_volume(path: Path, dataset: str | None, field: str):
             tif.close()
             raise InputError(field, f"{path} holds an image of shape {shape}, not a 3-D grey-level stack",
                              "export a single-channel tiff stack (z, y, x)")
+        if series.dataoffset is None and len(tif.pages) == squeezed[0]:
+            # compressed stack, one page per slice: read pages lazily, a slab at a time
+            return _TiffPages(tif, squeezed), None, tif.close
         try:
             arr = series.asarray(out="memmap") if series.dataoffset is not None else series.asarray()
         except Exception as exc:  # tifffile raises several kinds on truncated data
