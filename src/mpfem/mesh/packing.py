@@ -6,8 +6,8 @@ in a dilute box. The box is then shrunk step by step, every centre scaled affine
 overlaps that a step creates are removed (see below). A step whose overlaps
 cannot be removed is undone and the step halved; the packing is jammed when the step falls below
 ``MIN_STEP``, or finished when the target density is reached. Particles are never shrunk.
-Overlaps are removed by minimising E = sum max(0, o_ij)^2 (o_ij below) over the centres with
-L-BFGS-B, the walls as bounds on the centres. The box first shrinks in all three directions, then
+Overlaps are removed by minimising E = sum max(0, o_ij)^2 (o_ij below) over the centres by
+L-BFGS, with the walls as penalty terms of the same form. The box first shrinks in all three directions, then
 one direction at a time (edge ratios up to ``max_aspect``), so it adapts to the arrangement.
 
 Non-overlap is exact for the triangulated surfaces that are returned (and meshed): with the support
@@ -43,10 +43,16 @@ RADIUS_TRUNCATION = 2.0
 #: Density of the dilute start.
 START_DENSITY = 0.15
 #: Compression: first relative shrink of the box edge per step, smallest step before "jammed",
-#: L-BFGS iterations allowed per step, and the relative margin the relaxation aims beyond the gap.
+#: relaxation iterations allowed per step, and the relative margin the relaxation aims beyond the gap.
 FIRST_STEP = 0.02
 MIN_STEP = 2e-4
 MAX_RELAX_ITERATIONS = 200
+#: L-BFGS: stored pairs, first step scale (mm of move per mm of gradient: the inverse curvature
+#: 1/4 of one pair contact, E = o^2 with both granules moving), Armijo constant, smallest step.
+LBFGS_MEMORY = 8
+LBFGS_FIRST_SCALE = 0.25
+ARMIJO = 1e-4
+MIN_LINE_STEP = 1e-12
 RELAX_MARGIN = 0.05
 #: ... plus this fraction of the mean bounding radius (mm per mm), so that a zero gap is kept too.
 RELAX_MARGIN_PER_RADIUS = RELAX_MARGIN * 1e-3
@@ -102,13 +108,64 @@ def _pair_overlaps(c, rel, bound, gap, with_gradient=False):
     return i, j, o, grad_j
 
 
+def _dot(a, b) -> float:
+    """Dot product by NumPy's pairwise summation, not BLAS: bit-reproducible on any thread count."""
+    return float(np.sum(a * b))
+
+
+def _lbfgs(fun, x, max_iter, memory=LBFGS_MEMORY):
+    """Minimise ``fun`` (returns value, gradient) by L-BFGS (two-loop recursion, Armijo
+    backtracking). Stops at value 0 (no overlap left) or after ``max_iter`` iterations.
+
+    Plain NumPy on purpose: scipy's L-BFGS-B calls BLAS on tiny vectors, whose thread pools make it
+    ten times slower on a busy machine and whose summation order can depend on the thread count."""
+    e, g = fun(x)
+    S, Y = [], []
+    for _ in range(int(max_iter)):
+        if e == 0.0:
+            break
+        q = g.copy()
+        hist = []
+        for s_k, y_k in zip(reversed(S), reversed(Y)):
+            rho = 1.0 / _dot(y_k, s_k)
+            a = rho * _dot(s_k, q)
+            q -= a * y_k
+            hist.append((rho, a))
+        gamma = _dot(S[-1], Y[-1]) / _dot(Y[-1], Y[-1]) if S else LBFGS_FIRST_SCALE
+        r = gamma * q
+        for (s_k, y_k), (rho, a) in zip(zip(S, Y), reversed(hist)):
+            r += s_k * (a - rho * _dot(y_k, r))
+        d = -r
+        slope = _dot(g, d)
+        if slope >= 0.0:  # not a descent direction: restart from the gradient
+            S.clear()
+            Y.clear()
+            d, slope = -LBFGS_FIRST_SCALE * g, -LBFGS_FIRST_SCALE * _dot(g, g)
+        t = 1.0
+        while True:
+            x_new = x + t * d
+            e_new, g_new = fun(x_new)
+            if e_new <= e + ARMIJO * t * slope:
+                break
+            t *= 0.5
+            if t < MIN_LINE_STEP:
+                return x
+        s_k, y_k = x_new - x, g_new - g
+        if _dot(s_k, y_k) > 0.0:
+            S.append(s_k)
+            Y.append(y_k)
+            if len(S) > memory:
+                S.pop(0)
+                Y.pop(0)
+        x, e, g = x_new, e_new, g_new
+    return x
+
+
 def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_iter):
     """Remove overlaps: minimise E = sum max(0, o_ij)^2 over the centres with the walls as bounds
-    (L-BFGS-B), aiming at a slightly larger gap so that the exact check below passes.
+    (``_lbfgs``, walls as penalties), aiming at a slightly larger gap so that the exact check below passes.
 
     Returns (centres, success)."""
-    from scipy.optimize import minimize
-
     lo = box_min + wall_gap + lo_ext
     hi = box_max - wall_gap - hi_ext
     if np.any(lo > hi):
@@ -124,13 +181,12 @@ def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_i
         g = np.zeros((n, 3))
         np.add.at(g, j, 2.0 * o[:, None] * gj)
         np.add.at(g, i, -2.0 * o[:, None] * gj)
-        return float(np.sum(o * o)), g.ravel()
+        below, above = np.minimum(cc - lo, 0.0), np.maximum(cc - hi, 0.0)  # wall violations
+        g += 2.0 * (below + above)
+        return float(np.sum(o * o) + np.sum(below * below) + np.sum(above * above)), g.ravel()
 
-    x0 = np.clip(c, lo, hi).ravel()
-    res = minimize(energy, x0, jac=True, method="L-BFGS-B",
-                   bounds=list(zip(lo.ravel(), hi.ravel())),
-                   options=dict(maxiter=max_iter, ftol=0.0, gtol=0.0))
-    c = np.clip(res.x.reshape(n, 3), lo, hi)
+    x = _lbfgs(energy, np.clip(c, lo, hi).ravel(), max_iter)
+    c = np.clip(x.reshape(n, 3), lo, hi)
     _, _, o = _pair_overlaps(c, rel, bound, gap)
     return c, not np.any(o > 0)
 
