@@ -43,19 +43,22 @@ RADIUS_TRUNCATION = 2.0
 #: Density of the dilute start.
 START_DENSITY = 0.15
 #: Compression: first relative shrink of the box edge per step, smallest step before "jammed",
-#: relaxation iterations allowed per step, and the relative margin the relaxation aims beyond the gap.
+#: relaxation iterations allowed per step.
 FIRST_STEP = 0.02
 MIN_STEP = 2e-4
 MAX_RELAX_ITERATIONS = 200
+#: The relaxation aims at a gap this much (relative) larger than asked, so the exact check passes...
+RELAX_MARGIN = 0.05
+#: ... plus this fraction of the mean bounding radius (mm per mm), so that a zero gap is kept too.
+RELAX_MARGIN_PER_RADIUS = RELAX_MARGIN * 1e-3
+#: The dilute start box holds the largest granule with this relative margin.
+START_BOX_MARGIN = 0.01
 #: L-BFGS: stored pairs, first step scale (mm of move per mm of gradient: the inverse curvature
 #: 1/4 of one pair contact, E = o^2 with both granules moving), Armijo constant, smallest step.
 LBFGS_MEMORY = 8
 LBFGS_FIRST_SCALE = 0.25
 ARMIJO = 1e-4
 MIN_LINE_STEP = 1e-12
-RELAX_MARGIN = 0.05
-#: ... plus this fraction of the mean bounding radius (mm per mm), so that a zero gap is kept too.
-RELAX_MARGIN_PER_RADIUS = RELAX_MARGIN * 1e-3
 #: Random sequential addition: attempts per granule before giving up.
 RSA_ATTEMPTS = 10000
 
@@ -237,7 +240,7 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
     else:
         target = aspect * np.cbrt(solid / target_density)
     start = np.maximum(target, aspect * np.cbrt(solid / START_DENSITY))
-    start = np.maximum(start, 2.0 * (bound.max() + wall_gap) * 1.01)
+    start = np.maximum(start, 2.0 * (bound.max() + wall_gap) * (1.0 + START_BOX_MARGIN))
     box_min = np.zeros(3)
     c = _rsa(rng, start, bound, lo_ext, hi_ext, wall_gap, particle_gap)
     edges, jammed = start.copy(), False
