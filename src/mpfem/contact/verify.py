@@ -50,6 +50,14 @@ BULK_SIZE_FACTOR = 4.0
 #: below ~1 %; the scaling adds mass only in the refined caps.
 DURATION = 1.0e-4
 TARGET_DT = 2.0e-8
+#: Friction between the spheres and at the walls. Two frictionless spheres stacked between two
+#: walls are a compressed column that buckles sideways (the upper sphere slides off the lower
+#: one after ~0.8 of the loading). Friction locks that mechanism; between two identical
+#: spheres it leaves the Hertz solution unchanged (no mismatch of lateral expansion, Dundurs
+#: beta = 0), at the rigid walls it makes the wall contacts slightly stiffer, which the
+#: centroid measure of the pair's approach does not see to first order.
+PAIR_FRICTION = 0.2
+WALL_FRICTION = 0.5
 #: Force-approach points below this fraction of the final approach are not scored (the first
 #: ring of facets dominates there, not the contact mechanics).
 SCORED_FROM = 0.3
@@ -127,10 +135,12 @@ def two_sphere_setup(mesh_size, penalty_scale=DEFAULT_PENALTY_SCALE, element="te
     model = build_model(parts, mass_scaling={"target_dt": target_dt} if target_dt else None)
     # each wall moves by delta: each wall contact takes delta / 2, the pair contact delta
     walls = [RigidWall("bottom", (0.0, 0.0, -2.0 * R), (0.0, 0.0, 1.0),
-                       WallMotion(direction=np.array([0.0, 0.0, 1.0]), total=delta, duration=duration)),
+                       WallMotion(direction=np.array([0.0, 0.0, 1.0]), total=delta, duration=duration),
+                       friction=WALL_FRICTION),
              RigidWall("top", (0.0, 0.0, 2.0 * R), (0.0, 0.0, -1.0),
-                       WallMotion(direction=np.array([0.0, 0.0, -1.0]), total=delta, duration=duration))]
-    contact = ParticleContact(friction=0.0, penalty_scale=penalty_scale)
+                       WallMotion(direction=np.array([0.0, 0.0, -1.0]), total=delta, duration=duration),
+                       friction=WALL_FRICTION)]
+    contact = ParticleContact(friction=PAIR_FRICTION, penalty_scale=penalty_scale)
     return model, walls + [contact], duration, contact, delta
 
 
