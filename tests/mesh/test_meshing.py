@@ -84,3 +84,14 @@ def test_bad_size_and_open_surface_are_refused():
         mesh_surface(v, f, 0.0)
     with pytest.raises(InputError, match="positive volume"):
         mesh_surface(v, f[:, ::-1], 0.1)
+
+
+def test_volume_restoring_offset_gives_the_surface_volume():
+    """Remeshing at h = 0.3 R loses ~3 % of the volume to chords; the boundary offset restores it.
+    Two passes leave the square of the first pass's relative error (~1e-3): < 1e-4."""
+    v, f = icosphere(4, R)
+    plain = mesh_surface(v, f, 0.3 * R)
+    kept = mesh_surface(v, f, 0.3 * R, preserve_volume=True)
+    assert plain.volume_change < -0.01
+    assert abs(kept.volume_change) < 1e-4
+    assert np.array_equal(kept.mesh.tets, plain.mesh.tets) and np.all(kept.mesh.volumes() > 0)

@@ -20,6 +20,8 @@ def register(subparsers) -> None:
     p.add_argument("--threshold", type=float, default=None, help="grey level of the particle surface (default Otsu)")
     p.add_argument("--no-split-necks", action="store_true", help="keep STL bodies whole")
     p.add_argument("--refine-contacts", action="store_true", help="refine the mesh near neighbouring particles")
+    p.add_argument("--keep-volume", action="store_true",
+                   help="offset the remeshed boundary so each tet mesh keeps its surface's volume")
     p.add_argument("--workers", type=int, default=None, help="meshing processes (default min(2, cpus))")
     p.add_argument("--out", default=None, help="output folder (default ./<input stem>-particles)")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
@@ -75,7 +77,8 @@ def _mesh(args) -> int:
     src = Path(args.input)
     result = mesh_input(src, size=args.size, faces=args.faces, voxel=args.voxel, workers=args.workers,
                         refine_contacts=args.refine_contacts, downsample=args.downsample,
-                        split_necks=not args.no_split_necks, threshold=args.threshold)
+                        split_necks=not args.no_split_necks, threshold=args.threshold,
+                        preserve_volume=args.keep_volume)
     out = Path(args.out) if args.out else Path(f"{src.stem}-particles")
     path = write_packing(result.packing, out)
     (_json if args.json else _print_table)(result.rows, result.notes, path, result.packing)

@@ -12,6 +12,10 @@ Two ways to treat the surface:
                   resolution you want (the generated packings do): the tet mesh then has exactly
                   the surface, and so exactly the geometry, that was checked for overlaps.
 
+``preserve_volume=True`` (for remeshed surfaces) then moves the boundary nodes outward by the
+uniform offset that gives the tet mesh the input surface's volume (see ``_restore_volume``); the
+offset is about 0.01 h at h = 0.3 R, so neighbours closer than that may touch.
+
 Contact refinement (optional): give ``refine_points`` (mm, points on the neighbouring particles'
 surfaces, within reach of this one) and the element size h(d) falls linearly from
 ``refine_size`` at distance d = 0 from those points to ``size`` at d >= ``refine_distance``.
@@ -35,6 +39,9 @@ from mpfem.mesh.quality import QualityReport, quality_report
 MIN_SIZE_FRACTION = 0.3
 #: Default number of worker processes for many particles: at most this many.
 DEFAULT_MAX_WORKERS = 2
+#: Passes of the boundary offset that restores the surface's volume (``preserve_volume``); each pass
+#: cuts the remaining error by about the offset over the radius (~1 %), so two leave < 1e-4.
+VOLUME_RESTORE_PASSES = 2
 #: gmsh 3-D algorithm: 1 = Delaunay (robust on discrete surfaces).
 GMSH_ALGORITHM_3D = 1
 
@@ -66,7 +73,8 @@ def surface_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 
 def mesh_surface(vertices, faces, size: float, *, remesh: bool = True, refine_points=None,
                  refine_size: float | None = None, refine_distance: float | None = None,
-                 optimize_netgen: bool = True, field: str = "surface") -> MeshedParticle:
+                 optimize_netgen: bool = True, preserve_volume: bool = False,
+                 field: str = "surface") -> MeshedParticle:
     """Tetrahedralise the closed surface (``vertices`` (n, 3) mm, ``faces`` (k, 3), outward).
 
     ``size`` is the target element edge (mm). Returns the checked, positively oriented
@@ -147,7 +155,32 @@ def mesh_surface(vertices, faces, size: float, *, remesh: bool = True, refine_po
     points = coords.reshape(-1, 3)
     tets = index[elem_nodes.astype(np.int64).reshape(-1, 4)]
     mesh = TetMesh(points, oriented(points, tets)).checked(field)
+    if preserve_volume:
+        mesh = _restore_volume(mesh, vol0, field)
     return MeshedParticle(mesh=mesh, quality=quality_report(mesh), faces=int(len(faces)), surface_volume=vol0)
+
+
+def _restore_volume(mesh: TetMesh, target: float, field: str) -> TetMesh:
+    """Move the boundary nodes along their (area-weighted) outward normals by the uniform offset
+    delta = (V_target - V) / A_boundary, ``VOLUME_RESTORE_PASSES`` times, so that the tet mesh has
+    the volume of the surface it was remeshed from (chords of a remeshed curved surface lose
+    volume at second order in h). The offset is a few per cent of h: no element inverts."""
+    from mpfem.mesh.core import boundary_faces
+
+    points = mesh.points.copy()
+    tris, _ = boundary_faces(mesh.tets)
+    nodes = np.unique(tris)
+    for _ in range(VOLUME_RESTORE_PASSES):
+        t = points[tris]
+        area_vec = 0.5 * np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        normal = np.zeros_like(points)
+        for k in range(3):
+            np.add.at(normal, tris[:, k], area_vec)
+        length = np.linalg.norm(normal[nodes], axis=1, keepdims=True)
+        unit = normal[nodes] / np.maximum(length, np.finfo(float).tiny)
+        delta = (target - TetMesh(points, mesh.tets).volume()) / np.linalg.norm(area_vec, axis=1).sum()
+        points[nodes] += delta * unit
+    return TetMesh(points, mesh.tets).checked(field)
 
 
 def _mesh_job(job: dict) -> MeshedParticle:
@@ -175,7 +208,7 @@ def default_workers() -> int:
 
 def mesh_surfaces(surfaces, size: float, *, remesh: bool = True, refine_contacts: bool = False,
                   refine_size: float | None = None, refine_distance: float | None = None,
-                  workers: int | None = None) -> list[MeshedParticle]:
+                  preserve_volume: bool = False, workers: int | None = None) -> list[MeshedParticle]:
     """Mesh many closed surfaces ``[(vertices, faces), ...]`` (mm) in a process pool.
 
     ``workers`` processes (default min(2, cpu count)); 1 meshes in this process. With
@@ -190,7 +223,8 @@ def mesh_surfaces(surfaces, size: float, *, remesh: bool = True, refine_contacts
     reach = float(refine_distance if refine_distance is not None else 2.0 * size)
     jobs = []
     for i, (v, f) in enumerate(surfaces):
-        job = dict(vertices=v, faces=f, size=size, remesh=remesh, field=f"particle {i}")
+        job = dict(vertices=v, faces=f, size=size, remesh=remesh, preserve_volume=preserve_volume,
+                   field=f"particle {i}")
         if refine_contacts:
             job.update(refine_points=contact_points(surfaces, i, reach), refine_size=refine_size,
                        refine_distance=reach)

@@ -104,11 +104,13 @@ def surfaces_from_file(path: str | Path, *, voxel: float | None = None, faces: i
 
 def mesh_input(path: str | Path, *, size: float | None = None, faces: int | None = None,
                voxel: float | None = None, workers: int | None = None, refine_contacts: bool = False,
-               downsample: int = 1, split_necks: bool = True, threshold: float | None = None) -> MeshResult:
+               downsample: int = 1, split_necks: bool = True, threshold: float | None = None,
+               preserve_volume: bool = False) -> MeshResult:
     """File -> meshed ``Packing`` plus the per-particle table (see the module docstring).
 
     ``size`` element size mm (default ``DEFAULT_SIZE_PER_RADIUS`` x median radius), ``faces``
-    decimation target per particle, ``voxel`` mm (CT volumes), ``workers`` meshing processes."""
+    decimation target per particle, ``voxel`` mm (CT volumes), ``workers`` meshing processes,
+    ``preserve_volume`` restores each particle's surface volume after remeshing."""
     from mpfem.mesh.geometry import enclosed_volume
     from mpfem.mesh.meshing import mesh_surfaces
     from mpfem.mesh.packing_io import Packing, Particle
@@ -121,7 +123,8 @@ def mesh_input(path: str | Path, *, size: float | None = None, faces: int | None
         size = DEFAULT_SIZE_PER_RADIUS * r_med
     elif not size > 0:
         raise InputError("size", f"the element size must be positive, got {size} mm")
-    meshed = mesh_surfaces(surfaces, size, remesh=True, refine_contacts=refine_contacts, workers=workers)
+    meshed = mesh_surfaces(surfaces, size, remesh=True, refine_contacts=refine_contacts,
+                           preserve_volume=preserve_volume, workers=workers)
     particles, rows = [], []
     for k, (m, s) in enumerate(zip(meshed, surfaces)):
         particles.append(Particle.from_mesh(k, m.mesh, surface=s))
