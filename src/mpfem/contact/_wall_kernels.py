@@ -110,3 +110,62 @@ def wall_coulomb(nodes, x, x_prev, dpx, dpy, dpz, px, py, pz, nx, ny, nz, k, mu,
         rz -= fz
         energy += 0.5 * k[i] * g * g + 0.5 * (tx * tx + ty * ty + tz * tz) / k[i]
     return rx, ry, rz, energy, dissipated, gmin
+
+
+@nb.njit(cache=True)
+def cylinder_frictionless(nodes, x, ox, oy, oz, ex, ey, ez, radius, side, k, force, gap_out):
+    """Penalty contact with a rigid circular cylinder (axis through o along unit e).
+
+    side = +1: the material is outside (a mandrel), gap g = rho - radius, normal = +e_rho;
+    side = -1: the material is inside (a die), g = radius - rho, normal = -e_rho;
+    rho the distance of the node from the axis. Returns (sum of normal force magnitudes N,
+    stored energy, most negative gap).
+    """
+    total = 0.0
+    energy = 0.0
+    gmin = math.inf
+    for i in range(nodes.shape[0]):
+        a = nodes[i]
+        dx = x[a, 0] - ox
+        dy = x[a, 1] - oy
+        dz = x[a, 2] - oz
+        t = dx * ex + dy * ey + dz * ez
+        rx = dx - t * ex
+        ry = dy - t * ey
+        rz = dz - t * ez
+        rho = math.sqrt(rx * rx + ry * ry + rz * rz)
+        g = side * (rho - radius)
+        gap_out[i] = g
+        if g < gmin:
+            gmin = g
+        if g < 0.0 and rho > 0.0:
+            f = -k[i] * g
+            s = side * f / rho
+            force[a, 0] += s * rx
+            force[a, 1] += s * ry
+            force[a, 2] += s * rz
+            total += f
+            energy += 0.5 * k[i] * g * g
+    return total, energy, gmin
+
+
+@nb.njit(cache=True)
+def plane_tie(nodes, x, px, py, pz, nx, ny, nz, k, force):
+    """Bilateral penalty tie of nodes to a plane (a symmetry plane): f = -k g n for either sign
+    of the gap g. Returns (reaction Fx, Fy, Fz on the plane, stored energy)."""
+    rx = 0.0
+    ry = 0.0
+    rz = 0.0
+    energy = 0.0
+    for i in range(nodes.shape[0]):
+        a = nodes[i]
+        g = (x[a, 0] - px) * nx + (x[a, 1] - py) * ny + (x[a, 2] - pz) * nz
+        f = -k[i] * g
+        force[a, 0] += f * nx
+        force[a, 1] += f * ny
+        force[a, 2] += f * nz
+        rx -= f * nx
+        ry -= f * ny
+        rz -= f * nz
+        energy += 0.5 * k[i] * g * g
+    return rx, ry, rz, energy

@@ -25,10 +25,12 @@ import numpy as np
 from mpfem.contact import _wall_kernels as WK
 from mpfem.errors import InputError
 
-#: Default penalty scale of walls: a/R-accurate Hertz contact needs the penalty springs well
-#: above the contact's own stiffness; 10 keeps the added compliance ~1 % of the approach on
-#: meshes with 3+ elements across the contact radius and shortens dt by only ~20 %.
-DEFAULT_WALL_PENALTY_SCALE = 10.0
+#: Default penalty scale of walls, chosen by measurement on the Hertz platen test (contact mesh
+#: 0.015 mm, a/R 0.15-0.25): scale 3 -> largest force error 1.6 %, 10 -> 3.4 %, 30 -> 4.1 %.
+#: Stiffer springs add less compliance but make the force jump as each ring of surface nodes
+#: comes into contact, and they shorten the stable increment (dt ~ 1/sqrt(scale) at the
+#: contact nodes). Penetration under a uniform pressure p is about p h / (3 K) per node.
+DEFAULT_WALL_PENALTY_SCALE = 3.0
 
 AMPLITUDES = ("smooth", "linear")
 
@@ -59,11 +61,35 @@ class WallMotion:
         return self.direction * (self.total * s)
 
 
+def surface_penalty(model, penalty_scale: float, parts=None, region=None) -> tuple[np.ndarray, np.ndarray]:
+    """Surface nodes (of ``parts``, default all; inside the reference-configuration box
+    ``region`` = (min xyz, max xyz) if given) and their penalty stiffness (N/mm),
+    k_a = penalty_scale * sum_t K_e A_t^2 / (3 V_e) over the triangles at a."""
+    tris, owner, tri_part = model.surface_triangles, model.surface_owner, model.surface_part
+    if parts is not None:
+        keep = np.isin(tri_part, [model.part_index(p) for p in parts])
+        tris, owner = tris[keep], owner[keep]
+    X = model.X
+    area = 0.5 * np.linalg.norm(np.cross(X[tris[:, 1]] - X[tris[:, 0]], X[tris[:, 2]] - X[tris[:, 0]]), axis=1)
+    k_tri = model.bulk_modulus_of_elements(owner) * area**2 / model.volume0[owner] / 3.0
+    nodes, inverse = np.unique(tris, return_inverse=True)
+    k = np.bincount(inverse.ravel(), weights=np.repeat(k_tri, 3), minlength=nodes.size)
+    if region is not None:
+        lo, hi = (np.asarray(c, dtype=np.float64) for c in region)
+        inside = np.all((X[nodes] >= lo) & (X[nodes] <= hi), axis=1)
+        nodes, k = nodes[inside], k[inside]
+    return np.ascontiguousarray(nodes, dtype=np.int64), np.ascontiguousarray(penalty_scale * k)
+
+
 class RigidWall:
-    """A rigid plane that pushes surface nodes by penalty; see the module docstring."""
+    """A rigid plane that pushes surface nodes by penalty; see the module docstring.
+
+    ``region`` (optional) = (min xyz, max xyz): only surface nodes whose reference position lies
+    in this box see the wall, e.g. a flat punch of finite width."""
 
     def __init__(self, name: str, point, normal, motion: WallMotion | None = None, friction: float = 0.0,
-                 penalty_scale: float = DEFAULT_WALL_PENALTY_SCALE, parts: list[str] | None = None):
+                 penalty_scale: float = DEFAULT_WALL_PENALTY_SCALE, parts: list[str] | None = None,
+                 region=None):
         field = f"wall.{name}"
         self.name = name
         self.point0 = np.asarray(point, dtype=np.float64).reshape(3)
@@ -80,6 +106,7 @@ class RigidWall:
         self.friction = float(friction)
         self.penalty_scale = float(penalty_scale)
         self.parts = parts
+        self.region = region
         self._WK = self._E = self._FD = 0.0
         self._reaction = np.zeros(3)
         self._disp_prev = np.zeros(3)
@@ -87,18 +114,7 @@ class RigidWall:
 
     # -- Term protocol ----------------------------------------------------------------------
     def bind(self, model) -> None:
-        tris, owner, tri_part = model.surface_triangles, model.surface_owner, model.surface_part
-        if self.parts is not None:
-            wanted = [model.part_index(p) for p in self.parts]
-            keep = np.isin(tri_part, wanted)
-            tris, owner = tris[keep], owner[keep]
-        X = model.X
-        area = 0.5 * np.linalg.norm(np.cross(X[tris[:, 1]] - X[tris[:, 0]], X[tris[:, 2]] - X[tris[:, 0]]), axis=1)
-        k_tri = model.bulk_modulus_of_elements(owner) * area**2 / model.volume0[owner] / 3.0
-        nodes, inverse = np.unique(tris, return_inverse=True)
-        k = np.bincount(inverse.ravel(), weights=np.repeat(k_tri, 3), minlength=nodes.size)
-        self.nodes = np.ascontiguousarray(nodes, dtype=np.int64)
-        self.k = np.ascontiguousarray(self.penalty_scale * k)
+        self.nodes, self.k = surface_penalty(model, self.penalty_scale, self.parts, self.region)
         self.gap = np.zeros(self.nodes.size)
         if self.friction > 0:
             self.ft = np.zeros((self.nodes.size, 3))
@@ -143,3 +159,123 @@ class RigidWall:
 
     def current_penetration(self) -> float:
         return float(max(0.0, -self.gap.min())) if self.gap.size else 0.0
+
+
+class CylinderWall:
+    """A rigid circular cylinder (frictionless): a die with the material inside
+    (``side="inside"``) or a mandrel with the material outside (``side="outside"``).
+
+    The radius follows ``radius0 + radial_motion.displacement(t)[0]`` (mm); the axis is fixed.
+    History: ``radius`` (mm), ``radial_force`` (N, sum of the normal contact forces), and
+    ``pressure`` (MPa) = radial_force / (2 pi r height) when ``height`` (mm) is given.
+    Work on the body: ALLWK += radial_force * d(radius) * side (trapezoidal rule).
+    """
+
+    SIDES = {"outside": 1.0, "inside": -1.0}
+
+    def __init__(self, name: str, point, axis, radius: float, side: str = "inside",
+                 radial_motion: WallMotion | None = None, penalty_scale: float = DEFAULT_WALL_PENALTY_SCALE,
+                 height: float | None = None, parts: list[str] | None = None):
+        field = f"cylinder.{name}"
+        if side not in self.SIDES:
+            raise InputError(f"{field}.side", f"unknown side {side!r}", "use 'inside' (die) or 'outside' (mandrel)")
+        axis = np.asarray(axis, dtype=np.float64).reshape(3)
+        if not np.linalg.norm(axis) > 0:
+            raise InputError(f"{field}.axis", "has zero length")
+        if not radius > 0:
+            raise InputError(f"{field}.radius", f"must be positive (mm), got {radius}")
+        self.name = name
+        self.point = np.asarray(point, dtype=np.float64).reshape(3)
+        self.axis = axis / np.linalg.norm(axis)
+        self.radius0 = float(radius)
+        self.side = self.SIDES[side]
+        self.motion = radial_motion or WallMotion()
+        self.penalty_scale = float(penalty_scale)
+        self.height = height
+        self.parts = parts
+        self._WK = self._E = 0.0
+        self._force = 0.0
+        self._radius_prev = self.radius0
+        self._gap_min = math.inf
+
+    def bind(self, model) -> None:
+        self.nodes, self.k = surface_penalty(model, self.penalty_scale, self.parts)
+        self.gap = np.zeros(self.nodes.size)
+
+    def stable_dt(self, model) -> float:
+        return model.penalty_stable_increment(self.nodes, self.k)
+
+    def radius(self, t: float) -> float:
+        return self.radius0 + float(self.motion.displacement(t)[0])
+
+    def apply(self, model, state) -> None:
+        r = self.radius(state.t)
+        o, e = self.point, self.axis
+        total, energy, gmin = WK.cylinder_frictionless(self.nodes, state.x, o[0], o[1], o[2], e[0], e[1], e[2],
+                                                       r, self.side, self.k, state.force, self.gap)
+        self._WK += 0.5 * (self._force + total) * (r - self._radius_prev) * self.side
+        self._force = total
+        self._radius_prev = r
+        self._E = energy
+        self._gap_min = min(self._gap_min, gmin)
+
+    def energies(self) -> dict[str, float]:
+        return {"ALLWK": self._WK, "ALLCE": self._E}
+
+    def record(self) -> dict:
+        rec = {"radius": self._radius_prev, "radial_force": self._force}
+        if self.height:
+            rec["pressure"] = self._force / (2.0 * math.pi * self._radius_prev * self.height)
+        return rec
+
+    def summary(self) -> dict:
+        return {"max_penetration": max(0.0, -self._gap_min) if math.isfinite(self._gap_min) else 0.0}
+
+
+#: Nodes within this fraction of the mesh's bounding-box diagonal from a symmetry plane are tied.
+SYMMETRY_TOLERANCE = 1e-9
+
+
+class SymmetryPlane:
+    """A fixed symmetry plane: the surface nodes lying on it at the start stay on it (bilateral
+    penalty tie, frictionless in the plane). History: ``force`` (N), the reaction on the plane."""
+
+    def __init__(self, name: str, point, normal, penalty_scale: float = DEFAULT_WALL_PENALTY_SCALE,
+                 parts: list[str] | None = None):
+        normal = np.asarray(normal, dtype=np.float64).reshape(3)
+        if not np.linalg.norm(normal) > 0:
+            raise InputError(f"symmetry.{name}.normal", "has zero length")
+        self.name = name
+        self.point = np.asarray(point, dtype=np.float64).reshape(3)
+        self.normal = normal / np.linalg.norm(normal)
+        self.penalty_scale = float(penalty_scale)
+        self.parts = parts
+        self._E = 0.0
+        self._reaction = np.zeros(3)
+
+    def bind(self, model) -> None:
+        nodes, k = surface_penalty(model, self.penalty_scale, self.parts)
+        tol = SYMMETRY_TOLERANCE * float(np.linalg.norm(np.ptp(model.X, axis=0)))
+        on = np.abs((model.X[nodes] - self.point) @ self.normal) <= tol
+        if not np.any(on):
+            raise InputError(f"symmetry.{self.name}", "no surface node lies on the plane",
+                             "place the plane on a flat face of the mesh")
+        self.nodes, self.k = np.ascontiguousarray(nodes[on]), np.ascontiguousarray(k[on])
+
+    def stable_dt(self, model) -> float:
+        return model.penalty_stable_increment(self.nodes, self.k)
+
+    def apply(self, model, state) -> None:
+        p, n = self.point, self.normal
+        rx, ry, rz, self._E = WK.plane_tie(self.nodes, state.x, p[0], p[1], p[2], n[0], n[1], n[2], self.k,
+                                           state.force)
+        self._reaction = np.array([rx, ry, rz])
+
+    def energies(self) -> dict[str, float]:
+        return {"ALLCE": self._E}
+
+    def record(self) -> dict:
+        return {"force": self._reaction.copy()}
+
+    def summary(self) -> dict:
+        return {}

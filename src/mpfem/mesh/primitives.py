@@ -91,15 +91,55 @@ def sphere(radius: float, size: float, center=(0.0, 0.0, 0.0), surface_size: flo
             fmin = gmsh.model.mesh.field.add("Min")
             gmsh.model.mesh.field.setNumbers(fmin, "FieldsList", fields)
             gmsh.model.mesh.field.setAsBackgroundMesh(fmin)
-        gmsh.model.mesh.generate(3)
-        node_tags, coords, _ = gmsh.model.mesh.getNodes()
-        _, elem_nodes = gmsh.model.mesh.getElementsByType(4)
-        gmsh.model.remove()
+        points, tets = _generate_tets()
     finally:
         if initialized_here:
             gmsh.finalize()
+    points = points + np.asarray(center, dtype=np.float64)
+    return TetMesh(points, oriented(points, tets)).checked("sphere")
+
+
+def annulus_sector(inner: float, outer: float, height: float, size: float, angle_deg: float = 90.0) -> TetMesh:
+    """A thick-walled cylinder sector inner <= r <= outer, 0 <= z <= height, 0 <= theta <= angle
+    (mm, degrees), meshed by gmsh with target edge ``size``. With angle 90 and frictionless
+    walls on x = 0 and y = 0 it is a quarter of a full cylinder by symmetry."""
+    if not 0 < inner < outer or height <= 0 or size <= 0:
+        raise InputError("annulus", "needs 0 < inner < outer, height > 0 and size > 0")
+    import math
+
+    import gmsh
+
+    initialized_here = not gmsh.isInitialized()
+    if initialized_here:
+        gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("annulus")
+        a = math.radians(angle_deg)
+        outer_tag = gmsh.model.occ.addCylinder(0, 0, 0, 0, 0, height, outer, angle=a)
+        inner_tag = gmsh.model.occ.addCylinder(0, 0, 0, 0, 0, height, inner, angle=a)
+        gmsh.model.occ.cut([(3, outer_tag)], [(3, inner_tag)])
+        gmsh.model.occ.synchronize()
+        gmsh.option.setNumber("Mesh.MeshSizeMin", size)
+        gmsh.option.setNumber("Mesh.MeshSizeMax", size)
+        gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
+        gmsh.option.setNumber("General.NumThreads", 1)
+        points, tets = _generate_tets()
+    finally:
+        if initialized_here:
+            gmsh.finalize()
+    return TetMesh(points, oriented(points, tets)).checked("annulus")
+
+
+def _generate_tets():
+    """Mesh the current gmsh model in 3-D; return (points, tets) with tets indexing points,
+    and remove the model."""
+    import gmsh
+
+    gmsh.model.mesh.generate(3)
+    node_tags, coords, _ = gmsh.model.mesh.getNodes()
+    _, elem_nodes = gmsh.model.mesh.getElementsByType(4)
+    gmsh.model.remove()
     index = np.empty(int(node_tags.max()) + 1, dtype=np.int64)
     index[node_tags.astype(np.int64)] = np.arange(node_tags.size)
-    points = coords.reshape(-1, 3) + np.asarray(center, dtype=np.float64)
-    tets = index[elem_nodes.astype(np.int64).reshape(-1, 4)]
-    return TetMesh(points, oriented(points, tets)).checked("sphere")
+    return coords.reshape(-1, 3), index[elem_nodes.astype(np.int64).reshape(-1, 4)]

@@ -36,7 +36,7 @@ REFINE_RADIUS_FACTOR = 2.5
 #: RMS error taken over approaches above this fraction of the final approach
 RMS_FROM = 0.3
 #: default sizes (mm) of `mpfem verify hertz`: (bulk size, contact size)
-DEFAULT_SIZES = (0.03, 0.02, 0.014)
+DEFAULT_SIZES = (0.04, 0.025, 0.015)
 
 
 def hertz_scene(contact_size: float, bulk_size: float | None = None, duration: float = 1.0e-4,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mpfem.mesh.packing_io import read_packing
-from tests.mesh.conftest import icosphere, write_stl
+from mesh_helpers import icosphere, write_stl
 
 
 def run(argv):

@@ -5,7 +5,7 @@ import pytest
 
 from mpfem.mesh.core import boundary_faces
 from mpfem.mesh.meshing import mesh_surface, mesh_surfaces
-from tests.mesh.conftest import icosphere
+from mesh_helpers import icosphere
 
 R = 0.45  # mm, an MCC granule
 #: The reference surface (icosphere level 5, 20 480 triangles) is itself within 0.1 % of the

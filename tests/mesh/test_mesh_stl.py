@@ -7,7 +7,7 @@ import pytest
 from mpfem.errors import InputError
 from mpfem.mesh.geometry import enclosed_volume
 from mpfem.mesh.stl import check_closed, decimate, load_stl, split_bodies
-from tests.mesh.conftest import icosphere, write_stl
+from mesh_helpers import icosphere, write_stl
 
 R = 0.45
 LEVEL = 3
