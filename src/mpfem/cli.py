@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "mpfem.fit._cli",
     "mpfem.compaction._cli",
     "mpfem.study._cli",
+    "mpfem.perf._cli",
 )
 
 
