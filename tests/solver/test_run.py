@@ -62,3 +62,24 @@ def test_dt_safety_above_one_is_named_as_the_cause():
     scene["solver"]["duration"] = 2e-5
     with pytest.raises(InstabilityError, match="dt_safety"):
         mpfem.run(scene)
+
+
+def test_resume_from_checkpoint_gives_the_same_bits(tmp_path):
+    """A run resumed from its last checkpoint ends with exactly the same positions and history
+    as the uninterrupted run (same thread count): nothing of the loop state is lost."""
+    import shutil
+
+    from mpfem.solver.simulation import Simulation
+
+    scene = copy.deepcopy(BASE)
+    scene["solver"]["duration"] = 1.0e-5
+    whole = mpfem.Scene.from_dict(scene).simulation(out_dir=tmp_path / "a", checkpoint_every=40).run()
+    saved = tmp_path / "saved.pkl"
+    shutil.copy(tmp_path / "a" / "checkpoint.pkl", saved)
+    resumed = Simulation.resume(saved)
+    assert 0 < resumed._loop.state.step < whole.summary["steps"]
+    again = resumed.run()
+    assert np.array_equal(again.state.x, whole.state.x)
+    for key, values in whole.history["energy"].items():
+        assert np.array_equal(again.history["energy"][key], values), key
+    assert np.array_equal(again.history["walls"]["top"]["force"], whole.history["walls"]["top"]["force"])

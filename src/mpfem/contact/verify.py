@@ -42,7 +42,12 @@ DENSITY = 1.48e-9
 #: approach of the centres is delta = (a/R)^2 R^2 / R* = 2 (a/R)^2 R.
 RADIUS_RATIO = 0.2
 #: The mesh is refined to the contact size within this many final contact radii of each pole.
-REFINE_RADIUS_FACTOR = 2.0
+REFINE_RADIUS_FACTOR = 3.0
+#: Growth of the mesh size per unit distance beyond the refined caps: the Hertz field decays
+#: like (a / r)^2, so the strain energy a few a out still matters; a steep jump to the bulk
+#: size makes the linear tets there visibly too stiff (+8 % force at a / R = 0.1 with a jump
+#: over 1.5 bulk sizes, see docs/contact.md).
+SIZE_GRADING = 0.3
 #: Bulk mesh size over the contact mesh size (at most R / 5).
 BULK_SIZE_FACTOR = 4.0
 #: Loading time (s) and the target increment of the mass scaling (s): ~12 periods of the
@@ -72,8 +77,10 @@ def hertz_force(delta, radius=RADIUS, E=YOUNG, nu=POISSON):
     return 4.0 / 3.0 * e_star * math.sqrt(r_star) * np.maximum(delta, 0.0) ** 1.5
 
 
-def contact_refined_sphere(radius, mesh_size, refine_radius, center=(0.0, 0.0, 0.0), bulk_size=None) -> TetMesh:
-    """A gmsh ball with ``mesh_size`` within ``refine_radius`` of its two poles (z = +-radius)."""
+def contact_refined_sphere(radius, mesh_size, refine_radius, center=(0.0, 0.0, 0.0), bulk_size=None,
+                           grading=None) -> TetMesh:
+    """A gmsh ball with ``mesh_size`` within ``refine_radius`` of its two poles (z = +-radius),
+    the size growing by ``grading`` (default ``SIZE_GRADING``) per unit distance beyond."""
     import gmsh
 
     bulk = bulk_size or min(BULK_SIZE_FACTOR * mesh_size, radius / 5.0)
@@ -101,7 +108,8 @@ def contact_refined_sphere(radius, mesh_size, refine_radius, center=(0.0, 0.0, 0
         gmsh.model.mesh.field.setNumber(ft, "SizeMin", mesh_size)
         gmsh.model.mesh.field.setNumber(ft, "SizeMax", bulk)
         gmsh.model.mesh.field.setNumber(ft, "DistMin", refine_radius)
-        gmsh.model.mesh.field.setNumber(ft, "DistMax", refine_radius + 1.5 * bulk)
+        reach = refine_radius + (bulk - mesh_size) / (grading or SIZE_GRADING)
+        gmsh.model.mesh.field.setNumber(ft, "DistMax", reach)
         gmsh.model.mesh.field.setAsBackgroundMesh(ft)
         gmsh.model.mesh.generate(3)
         tags, coords, _ = gmsh.model.mesh.getNodes()

@@ -12,11 +12,12 @@ import numpy as np
 
 
 class FieldWriter:
-    def __init__(self, folder: str | Path, model):
+    def __init__(self, folder: str | Path, model, entries: list | None = None):
+        """``entries``: the (time, file) list to extend, kept by the caller across restarts."""
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.model = model
-        self.entries: list[tuple[float, str]] = []
+        self.entries: list[tuple[float, str]] = entries if entries is not None else []
 
     def cell_fields(self, state) -> dict[str, np.ndarray]:
         from mpfem.solver.stress import cauchy_stress, von_mises

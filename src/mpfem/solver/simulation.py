@@ -57,13 +57,36 @@ class Result:
     files: dict = field(default_factory=dict)
 
 
+@dataclass
+class _LoopState:
+    """Everything the step loop carries from one step to the next (checkpointed with the terms)."""
+
+    state: State
+    hist: "_History"
+    dt_terms: float
+    warnings: list = field(default_factory=list)
+    e0: float | None = None
+    dt_min_seen: float = math.inf
+    controlling: tuple = (-1, math.inf)
+    wall_s: float = 0.0
+    stopped_by: str | None = None
+    fields_entries: list = field(default_factory=list)
+
+
 class Simulation:
-    """An explicit run of ``model`` with force ``terms`` (walls, contact) for ``duration`` s."""
+    """An explicit run of ``model`` with force ``terms`` (walls, contact) for ``duration`` s.
+
+    ``progress(state, energies)`` is called at every history output; ``stop(state, energies)``
+    too, and a true result ends the run there (e.g. a target stress is reached). With
+    ``checkpoint_every`` steps and an ``out_dir``, the whole run is saved to
+    ``out_dir/checkpoint.pkl`` at that interval; ``Simulation.resume(path)`` continues it and
+    ends with the same bits as an uninterrupted run (same thread count).
+    """
 
     def __init__(self, model: Model, terms=(), duration: float = 1e-4, dt_safety: float = 0.9,
                  dt: float | None = None, history_every: int = 20, fields_every: int = 0,
                  out_dir: str | Path | None = None, threads: int | None = None, progress=None,
-                 max_steps: int | None = None, name: str = "run"):
+                 max_steps: int | None = None, name: str = "run", stop=None, checkpoint_every: int = 0):
         if not duration > 0:
             raise InputError("solver.duration", f"must be a positive time (s), got {duration}")
         if not dt_safety > 0:
@@ -72,6 +95,8 @@ class Simulation:
             raise InputError("solver.dt", f"a forced increment must be positive (s), got {dt}")
         if history_every < 1:
             raise InputError("output.history_every", "must be at least 1 step")
+        if checkpoint_every and out_dir is None:
+            raise InputError("checkpoint_every", "checkpoints need an output folder", "give out_dir")
         self.model = model
         self.terms = list(terms)
         self.duration = float(duration)
@@ -82,9 +107,13 @@ class Simulation:
         self.out_dir = Path(out_dir) if out_dir is not None else None
         self.threads = threads
         self.progress = progress
+        self.stop = stop
         self.max_steps = max_steps
         self.name = name
+        self.checkpoint_every = int(checkpoint_every)
         self.internal = InternalForce()
+        self._loop: _LoopState | None = None
+        self._last_checkpoint = -1
 
     # ------------------------------------------------------------------------------------------
     def run(self) -> Result:
@@ -94,34 +123,78 @@ class Simulation:
         if self.threads:
             numba.set_num_threads(min(int(self.threads), numba.config.NUMBA_NUM_THREADS))
         try:
-            return self._run()
+            if self._loop is None:
+                self._start()
+            return self._steps()
         finally:
             numba.set_num_threads(previous_threads)
 
-    def _run(self) -> Result:
+    @property
+    def checkpoint_path(self) -> Path | None:
+        return self.out_dir / "checkpoint.pkl" if self.out_dir is not None else None
+
+    @classmethod
+    def resume(cls, path: str | Path, progress=None, stop=None) -> "Simulation":
+        """Load a checkpoint written by a run with ``checkpoint_every``; ``.run()`` continues it."""
+        import pickle
+
+        path = Path(path)
+        if path.is_dir():
+            path = path / "checkpoint.pkl"
+        if not path.is_file():
+            raise InputError("--resume", f"no checkpoint at {path}", "run with checkpoints enabled first")
+        with open(path, "rb") as f:
+            sim = pickle.load(f)
+        if not isinstance(sim, cls):
+            raise InputError("--resume", f"{path} is not an mpfem checkpoint")
+        sim.progress, sim.stop = progress, stop
+        return sim
+
+    def _checkpoint(self) -> None:
+        import pickle
+
+        progress, stop = self.progress, self.stop
+        self.progress = self.stop = None
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            tmp = self.checkpoint_path.with_suffix(".tmp")
+            with open(tmp, "wb") as f:
+                pickle.dump(self, f, protocol=pickle.HIGHEST_PROTOCOL)
+            tmp.replace(self.checkpoint_path)
+        finally:
+            self.progress, self.stop = progress, stop
+
+    def _start(self) -> None:
         model, terms = self.model, self.terms
-        wall_start = _time.perf_counter()
+        t0 = _time.perf_counter()
         for term in terms:
             term.bind(model)
         dt_terms = min((term.stable_dt(model) for term in terms), default=math.inf)
         state = new_state(model)
-        hist = _History(model, terms)
+        self._loop = _LoopState(state=state, hist=_History(model, terms), dt_terms=dt_terms)
+        self._forces(state)
+        self._loop.wall_s = _time.perf_counter() - t0
+
+    def _steps(self) -> Result:
+        model, terms, L = self.model, self.terms, self._loop
+        state, hist, warnings = L.state, L.hist, L.warnings
+        t_start = _time.perf_counter() - L.wall_s
         fields = None
         if self.fields_every and self.out_dir is not None:
             from mpfem.io.fields import FieldWriter
 
-            fields = FieldWriter(self.out_dir / "fields", model)
-        warnings: list[str] = []
-        e0 = None
-        dt_min_seen = math.inf
-        controlling = (-1, math.inf)
+            fields = FieldWriter(self.out_dir / "fields", model, entries=L.fields_entries)
         try:
-            self._forces(state)
             while True:
+                if self.checkpoint_every and state.step > 0 and state.step % self.checkpoint_every == 0 \
+                        and self._last_checkpoint != state.step:
+                    L.wall_s = _time.perf_counter() - t_start
+                    self._last_checkpoint = state.step
+                    self._checkpoint()
                 dt_el, e_min, bad = self.internal.stable_dt(state)
                 if bad >= 0:
                     self._fail(state, bad, "inverted or non-finite element", hist, warnings)
-                dt_stable = min(dt_el, dt_terms)
+                dt_stable = min(dt_el, L.dt_terms)
                 if self.forced_dt is not None:
                     dt_new = self.forced_dt
                     if state.step == 0 and dt_new > dt_stable:
@@ -130,26 +203,29 @@ class Simulation:
                 else:
                     dt_new = self.dt_safety * dt_stable
                 self._dt_ratio = dt_new / dt_stable
-                if dt_el < controlling[1]:
-                    controlling = (e_min, dt_el)
+                if dt_el < L.controlling[1]:
+                    L.controlling = (e_min, dt_el)
                 remaining = self.duration - state.t
                 finished = remaining <= TIME_TOLERANCE * self.duration or (
                     self.max_steps is not None and state.step >= self.max_steps)
                 dt_new = min(dt_new, remaining)
                 if finished or state.step % self.history_every == 0:
                     energies = hist.energies(state)
-                    e0 = energies["ETOTAL"] if e0 is None else e0
-                    self._check_energy(state, energies, e0, hist, warnings)
+                    L.e0 = energies["ETOTAL"] if L.e0 is None else L.e0
+                    self._check_energy(state, energies, L.e0, hist, warnings)
                     hist.append(state, energies, dt_new)
                     if self.progress is not None:
                         self.progress(state, energies)
+                    if not finished and self.stop is not None and self.stop(state, energies):
+                        L.stopped_by = "stop condition"
+                        finished = True
                 elif state.step % ENERGY_CHECK_EVERY == 0:
-                    self._check_energy(state, hist.energies(state), e0, hist, warnings)
+                    self._check_energy(state, hist.energies(state), L.e0, hist, warnings)
                 if fields is not None and (finished or state.step % self.fields_every == 0):
                     fields.write(state)
                 if finished:
                     break
-                dt_min_seen = min(dt_min_seen, dt_new)
+                L.dt_min_seen = min(L.dt_min_seen, dt_new)
                 K.kick_drift(state.force, model.inv_mass, state.v, state.x, 0.5 * (state.dt + dt_new), dt_new)
                 state.dt = dt_new
                 state.t += dt_new
@@ -158,8 +234,10 @@ class Simulation:
         finally:
             if fields is not None:
                 fields.close()
-        wall_s = _time.perf_counter() - wall_start
-        summary = self._summary(state, hist, warnings, wall_s, dt_min_seen, controlling, terms)
+        wall_s = _time.perf_counter() - t_start
+        summary = self._summary(state, hist, warnings, wall_s, L.dt_min_seen, L.controlling, terms)
+        if L.stopped_by:
+            summary["stopped_by"] = L.stopped_by
         history = hist.as_dict()
         result = Result(history=history, summary=summary, model=model, state=state)
         if self.out_dir is not None:

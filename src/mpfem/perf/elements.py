@@ -1,0 +1,151 @@
+"""Element-kernel benchmark: ns per element per step ("time per zone cycle").
+
+One structured box of Kuhn tets (``mesh.primitives.box``), one material, no walls and no
+contact. The body starts with an affine, volume-preserving velocity field
+v = rate diag(-1, 1/2, 1/2) (X - centre), so J2 elements yield during the warm-up and the timed
+steps mix plastic loading, elastic unloading and wave reflections from the free faces. A timed
+step is the bare element update the solver does every increment::
+
+    InternalForce.apply   (element passes of the formulation + node-parallel CSR gather)
+    min_increment         (stable increment of the next step)
+    kick_drift            (central-difference velocity and position update)
+
+so node gather and update are included. Nothing here asserts a time: the figures are printed
+and written as JSON by the runner (``mpfem bench``) and by ``benchmarks/bench_elements.py``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import statistics
+import time
+
+import numpy as np
+
+#: MCC granule properties (thesis Table 6-1), MPa, t/mm^3; J2 hardening rows (eqps, MPa).
+E_MCC, NU_MCC, RHO_MCC = 1500.0, 0.35, 1.48e-9
+HARDENING_MCC = ((0.0, 45.0), (0.2, 60.0), (1.0, 100.0))
+#: Engineering strain imposed per step by the initial velocity field (dimensionless): yield
+#: (sigma_y / E = 0.03) is reached after about 30 steps of warm-up.
+STRAIN_PER_STEP = 3.0e-3
+#: Edge length of the benchmark box (mm); the element size follows from the element count.
+BOX_EDGE = 1.0
+
+KINDS = {
+    "elastic_tet4": ("elastic", "tet4"),
+    "elastic_tet4_anp": ("elastic", "tet4-anp"),
+    "j2_tet4": ("j2", "tet4"),
+    "j2_tet4_anp": ("j2", "tet4-anp"),
+}
+
+
+def box_divisions(n_tets: int) -> tuple[int, int, int]:
+    """Divisions (nx, ny, nz) of a box with at least ``n_tets`` tets (6 per cube), nearly cubic."""
+    cubes = max(1, math.ceil(n_tets / 6))
+    n = max(1, round(cubes ** (1.0 / 3.0)))
+    nz = max(1, math.ceil(cubes / (n * n)))
+    return n, n, nz
+
+
+def material(model: str):
+    from mpfem.material.base import J2, Elastic
+
+    if model == "j2":
+        return J2(E_MCC, NU_MCC, RHO_MCC, hardening=HARDENING_MCC, name="mcc")
+    return Elastic(E_MCC, NU_MCC, RHO_MCC, name="mcc")
+
+
+def build_box_model(kind: str, n_tets: int, bulk_viscosity=(0.06, 1.2)):
+    """(model, dt) for benchmark ``kind`` (a key of ``KINDS``) on at least ``n_tets`` tets."""
+    from mpfem.mesh.primitives import box
+    from mpfem.solver.model import PartInput, build_model
+
+    model_name, element = KINDS[kind]
+    nx, ny, nz = box_divisions(n_tets)
+    h = BOX_EDGE / nx
+    mesh = box((BOX_EDGE, BOX_EDGE, h * nz), (nx, ny, nz))
+    model = build_model([PartInput("box", mesh, material(model_name), element)], bulk_viscosity=bulk_viscosity)
+    dt = 0.9 * float(model.element_stable_increments().min())
+    centre = 0.5 * (model.X.max(axis=0) + model.X.min(axis=0))
+    rate = STRAIN_PER_STEP / dt
+    model.initial_velocity[:] = (model.X - centre) * (rate * np.array([-1.0, 0.5, 0.5]))
+    return model, dt
+
+
+def bare_steps(model, state, dt: float, steps: int) -> None:
+    """``steps`` bare element steps (see the module docstring) on ``state``."""
+    from mpfem.solver import _kernels as K
+    from mpfem.solver.terms import InternalForce
+
+    internal = InternalForce()
+    for _ in range(steps):
+        K.kick_drift(state.force, model.inv_mass, state.v, state.x, dt, dt)
+        state.dt = dt
+        state.t += dt
+        state.step += 1
+        internal.apply(model, state)
+        internal.stable_dt(state)
+
+
+def plastic_fraction(state) -> float:
+    sv = [s for s in state.statevars if s is not None]
+    if not sv:
+        return 0.0
+    return float(np.mean(np.concatenate([s[:, 6] for s in sv]) > 0.0))
+
+
+def element_benchmark(kind: str, n_tets: int, threads: int, steps: int = 20, repeats: int = 5,
+                      warmup: int = 40, model_dt=None) -> dict:
+    """Median ns per element-step of ``kind`` over ``repeats`` timed blocks of ``steps`` steps.
+
+    Each repetition restarts from the same warmed-up state copy, so every block times the same
+    work. Returns a dict with the median, min, max and all samples, the load average.
+    """
+    import numba
+
+    from mpfem.solver.model import new_state
+    from mpfem.solver.terms import InternalForce
+
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        model, dt = model_dt if model_dt is not None else build_box_model(kind, n_tets)
+        state = new_state(model)
+        state.dt = dt
+        InternalForce().apply(model, state)
+        bare_steps(model, state, dt, warmup)
+        samples = []
+        for _ in range(repeats):
+            s = _copy_state(state)
+            t0 = time.perf_counter()
+            bare_steps(model, s, dt, steps)
+            samples.append(1e9 * (time.perf_counter() - t0) / (steps * model.n_elements))
+        ok = bool(np.all(state.elem_dt > 0))
+    finally:
+        numba.set_num_threads(previous)
+    return {
+        "kind": kind,
+        "elements": model.n_elements,
+        "nodes": model.n_nodes,
+        "threads": threads,
+        "steps": steps,
+        "repeats": repeats,
+        "ns_per_element_step": statistics.median(samples),
+        "ns_min": min(samples),
+        "ns_max": max(samples),
+        "samples": samples,
+        "plastic_fraction": plastic_fraction(s),
+        "valid": ok,
+        "loadavg": list(os.getloadavg()),
+    }
+
+
+def _copy_state(state):
+    import copy
+
+    s = copy.copy(state)
+    for name in ("x", "v", "fint", "force", "fe", "elem_dt", "w_int", "w_visc", "vol_cur", "pressure"):
+        setattr(s, name, getattr(state, name).copy())
+    s.statevars = [None if a is None else a.copy() for a in state.statevars]
+    return s
