@@ -27,7 +27,7 @@ def test_mesh_stl_packing_json(tmp_path, capsys):
     assert set(doc["particles"][0]) >= {"id", "faces", "tets", "volume", "min_quality"}
     for p in doc["particles"]:
         # the 1280-face input is 0.9 % short of the sphere; remeshing it at h = 0.1 mm (h/R = 0.22)
-        # inscribes chords that lose another ~2 % (second order, see test_meshing): 5 % bounds both
+        # inscribes chords that lose another ~2 % (second order, see test_mesh_meshing): 5 % bounds both
         assert p["volume"] == pytest.approx(4 / 3 * np.pi * R ** 3, rel=0.05)
         assert 0 < p["min_quality"] <= 1
     pk = read_packing(tmp_path / "out")
