@@ -393,7 +393,7 @@ def extract_surfaces(seg: Segmentation, *, taubin_iterations: int = DEFAULT_TAUB
 
     from mpfem.mesh.stl import check_closed, decimate, repair_surface
 
-    out = []
+    out, skipped = [], []
     background = float(min(seg.image.min(), seg.threshold)) - 1.0
     shape = np.array(seg.labels.shape)
     for label, sl in enumerate(ndimage.find_objects(seg.labels), start=1):
@@ -414,26 +414,40 @@ def extract_surfaces(seg: Segmentation, *, taubin_iterations: int = DEFAULT_TAUB
         try:
             verts, faces, _, _ = marching_cubes(sub, level=seg.threshold, spacing=(seg.voxel,) * 3)
         except (ValueError, RuntimeError):
+            skipped.append(label)
             continue
         # array (z, y, x) -> (x, y, z); index 0 of `sub` is voxel lo_c - 1, whose centre is at
         # (lo_c - 1 + 0.5) voxel from the origin.
         verts = verts[:, ::-1] + seg.origin + (lo_c[::-1] - 0.5) * seg.voxel
-        mesh = trimesh.Trimesh(verts, faces, process=True)
-        if len(mesh.faces) == 0:
+        raw = trimesh.Trimesh(verts, faces, process=True)
+        if len(raw.faces) == 0:
+            skipped.append(label)
             continue
-        parts = mesh.split(only_watertight=False)
-        mesh = max(parts, key=lambda p: abs(enclosed_volume(p.vertices, p.faces)))
-        if enclosed_volume(mesh.vertices, mesh.faces) < 0:
-            mesh.invert()
-        if taubin_iterations:
-            trimesh.smoothing.filter_taubin(mesh, iterations=int(taubin_iterations))
-        mesh, _ = repair_surface(mesh, max_hole_edges=0)
+        raw = max(raw.split(only_watertight=False), key=lambda p: abs(enclosed_volume(p.vertices, p.faces)))
+        if enclosed_volume(raw.vertices, raw.faces) < 0:
+            raw.invert()
         field = f"particle {len(out)} (label {label})"
-        if target_faces:
-            mesh, _ = decimate(mesh, target_faces, field=field)
-        vol = check_closed(mesh, field) if check else enclosed_volume(mesh.vertices, mesh.faces)
+        # Taubin smoothing can, rarely, fold a thin spot of a noisy surface: then retry unsmoothed.
+        for passes in ((int(taubin_iterations), 0) if taubin_iterations else (0,)):
+            mesh = raw.copy()
+            if passes:
+                trimesh.smoothing.filter_taubin(mesh, iterations=passes)
+            mesh, _ = repair_surface(mesh, max_hole_edges=0)
+            if target_faces:
+                mesh, _ = decimate(mesh, target_faces, field=field)
+            try:
+                vol = check_closed(mesh, field) if check else enclosed_volume(mesh.vertices, mesh.faces)
+                break
+            except InputError:
+                if passes == 0:
+                    raise
         v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
         out.append(ParticleSurface(v, f, label, int(own.sum()), float(vol), _surface_centroid(v, f), cut))
+    if skipped:
+        import warnings
+
+        warnings.warn(f"{len(skipped)} segmented particle(s) (labels {skipped[:10]}) have no surface at the "
+                      f"threshold {seg.threshold:.4g} and were left out", stacklevel=2)
     return out
 
 
