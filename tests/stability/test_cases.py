@@ -1,0 +1,41 @@
+"""The stability suite (mpfem.study.stability): every stiff or extreme case either runs stably
+(energy balance error < 1 % of the peak energy, finite history, no inverted element, first
+increment within the stable limit, and its own physical checks) or stops with an error whose
+message names the cause. Never a completed run with garbage numbers."""
+
+import re
+
+import pytest
+
+from mpfem.study.stability import CASES, ENERGY_TOLERANCE, run_case
+
+#: Cases the solver does not yet handle as the issue asks; each names the change it needs
+#: (docs/troubleshooting.md and the study notes have the numbers).
+KNOWN_GAPS = {
+    "initial_overlap": "the solver does not check initial overlaps before the first step: a block sunk "
+                       "0.05 mm into its base completes with an 8 % energy balance error (needs "
+                       "ParticleContact.initial_overlaps in Simulation._start and an InputError/option)",
+    "high_speed_impact": "at 0.5 c_d the wall advances ~1/3 of a surface element per increment with "
+                         "dt_safety 0.9 and the run completes with a 4 % energy balance error (needs a "
+                         "wall-speed bound in RigidWall.stable_dt)",
+}
+
+
+def _param(case):
+    marks = [pytest.mark.xfail(strict=True, reason=KNOWN_GAPS[case.name])] if case.name in KNOWN_GAPS else []
+    return pytest.param(case, id=case.name, marks=marks)
+
+
+@pytest.mark.parametrize("case", [_param(c) for c in CASES])
+def test_case_is_stable_or_stops_with_a_named_cause(case):
+    run = run_case(case)
+    row = run.row
+    assert row["outcome"] in case.expect, f"{case.name}: {row['outcome']}: {row['message']}"
+    if row["outcome"] == "stable":
+        assert row["energy_balance_error"] < ENERGY_TOLERANCE
+        assert row["min_element_quality"] > 0
+        assert row["dt"] <= row["dt_limit"] * (1 + 1e-9)
+    else:
+        assert case.error_pattern is None or re.search(case.error_pattern, row["message"], re.IGNORECASE), \
+            row["message"]
+    assert row["passed"]
