@@ -216,3 +216,31 @@ def test_default_packing_survives_the_ct_round_trip(tmp_path):
         k = int(np.argmin(np.linalg.norm(scan.centroids - s.centroid, axis=1)))
         assert abs(s.volume / scan.volumes[k] - 1) < VOLUME_TOLERANCE
         assert np.linalg.norm(s.centroid - scan.centroids[k]) < scan.voxel
+
+
+def test_segmentation_memory_stays_within_its_stated_bound():
+    """Worst case for memory: one connected cluster spanning the whole volume (a 3 x 3 x 3 lattice
+    of touching spheres, merged at all 54 contacts). The tracemalloc peak of ``segment`` per voxel
+    must stay below ``SEGMENT_BYTES_PER_VOXEL``, less the 4 B/voxel float32 input the caller holds;
+    and the lattice must come apart into its 27 spheres."""
+    import tracemalloc
+
+    from scipy import ndimage
+
+    from mpfem.mesh.ct import SEGMENT_BYTES_PER_VOXEL
+    from mpfem.mesh.granule import Granule
+
+    r, voxel = 0.3, 0.03
+    centres = [(np.array(ijk) + 0.5) * 2 * r + 0.05 for ijk in np.ndindex(3, 3, 3)]
+    spheres = [Granule(c, r, np.zeros((0, 3)), np.zeros(0, int), np.zeros(0)) for c in centres]
+    scan = synthetic_ct(spheres, [0, 0, 0], [6 * r + 0.1] * 3, voxel, seed=2, supersample=2)
+    volume = scan.volume.astype(np.float32)
+    tracemalloc.start()
+    try:
+        seg = segment(volume, voxel)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert ndimage.label(seg.image > seg.threshold)[1] == 1  # one cluster: the worst case
+    assert seg.n_particles == 27
+    assert peak / volume.size < SEGMENT_BYTES_PER_VOXEL - 4

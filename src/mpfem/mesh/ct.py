@@ -23,12 +23,11 @@ Memory: steps 1-2 hold the (downsampled) volume and a few whole-volume arrays:
 ``SEGMENT_BYTES_PER_VOXEL`` bytes per voxel at most. Measured with tracemalloc (scipy 1.17,
 scikit-image 0.26): about 20 B/voxel held for the whole run (float32 image, denoised float32 image,
 int32 cluster and particle labels), plus the work arrays of the largest connected cluster, which in
-a dense packing is the whole volume: the Euclidean distance transform peaks at 49 B/voxel and the
-h-maxima transform (a float64 morphological reconstruction) at 89 B/voxel; the watershed needs 22.
-Worst case measured: 113 B/voxel. So a 24 GiB machine segments about 94 million voxels (455^3) at
-``memory_fraction`` 0.5; a 2 GB uint8 volume (2e9 voxels) is refused with the advice to downsample
-by 3. ``check_memory`` refuses, before reading, a volume that would need more than
-``memory_fraction`` of the available memory and names the ``downsample`` factor that fits. Step 3
+a dense packing is the whole volume: the Euclidean distance transform peaks at 49 B/voxel; the
+h-maxima transform (a float64 reconstruction, 89 B/voxel) runs on every other voxel (11 B/voxel);
+the watershed needs 22. Worst case measured: 68 B/voxel. So a 24 GiB machine segments about 160
+million voxels (540^3) at ``memory_fraction`` 0.5; a 2 GB uint8 volume (2e9 voxels) is refused
+with the advice to downsample by 3. Step 3
 works in one particle's box at a time, so it adds only O(particle box) memory; no mesh of the whole
 volume is ever built.
 """
@@ -49,6 +48,8 @@ DEFAULT_SMOOTHING = 0.7
 #: A distance-map maximum is its own particle when it rises this fraction of the cluster's
 #: deepest distance above the saddle (neck) that joins it to a higher one.
 DEFAULT_NECK_DEPTH = 0.25
+#: Markers are searched on every other voxel when a cluster is at least this deep (voxels).
+COARSE_MARKER_DEPTH = 6.0
 #: Quantum of the distance map for the h-maxima transform, voxels.
 DISTANCE_QUANTUM = 0.25
 #: Connected clusters smaller than this are noise, voxels.
@@ -58,7 +59,7 @@ DEFAULT_NECK_GAP = 1
 #: Taubin smoothing passes on each extracted surface (lambda = 0.5, nu = -0.53).
 DEFAULT_TAUBIN_ITERATIONS = 10
 #: Bound on whole-volume working memory of read + segment, bytes per voxel (see module docstring).
-SEGMENT_BYTES_PER_VOXEL = 128
+SEGMENT_BYTES_PER_VOXEL = 80
 #: Fraction of the available memory that the pipeline may use.
 DEFAULT_MEMORY_FRACTION = 0.5
 #: Otsu's threshold is computed on at most this many voxels (a regular subsample).
@@ -289,11 +290,22 @@ def _split_cluster(mask: np.ndarray, neck_depth: float) -> np.ndarray:
     np.divide(q, DISTANCE_QUANTUM, out=q)
     np.rint(q, out=q)
     q = q.astype(np.uint16)
-    h = max(1, int(round(neck_depth * float(q.max()))))
-    peaks = h_maxima(q, h).astype(bool)
-    peaks &= mask
-    markers, n = ndimage.label(peaks, structure=np.ones((3, 3, 3)))
+    qmax = float(q.max())
+    h = max(1, int(round(neck_depth * qmax)))
+    # The h-maxima transform (a float64 reconstruction, ~90 B/voxel) runs on every other voxel
+    # when the deepest point lies COARSE_MARKER_DEPTH voxels or more inside: particle centres are
+    # then many voxels apart and the subsampled map keeps each of them within one voxel.
+    f = 2 if qmax * DISTANCE_QUANTUM >= COARSE_MARKER_DEPTH else 1
+    peaks = h_maxima(q[::f, ::f, ::f], h).astype(bool)
+    peaks &= mask[::f, ::f, ::f]
+    coarse, n = ndimage.label(peaks, structure=np.ones((3, 3, 3)))
     del peaks
+    if f == 1:
+        markers = coarse
+    else:
+        markers = np.zeros(mask.shape, dtype=np.int32)
+        markers[::f, ::f, ::f] = coarse
+    del coarse
     if n <= 1:
         return mask.astype(np.int32)
     np.subtract(q.max(), q, out=q)  # basins at the particle centres
