@@ -266,8 +266,8 @@ def overlap_scene(overlap: float = 0.05) -> dict:
 
 #: Stick-slip cases: friction coefficient, shear travel of the top wall (mm) against its normal
 #: travel; the top wall moves along (SHEAR, 0, -1) normalised, with the smooth step. (With the
-#: linear amplitude the wall starts at a finite speed, and the start-up alone costs 2-5 % of
-#: the energy balance; see docs/troubleshooting.md.)
+#: linear amplitude the wall starts at a finite speed: sampled at every step, the start-up
+#: shows 2-5 % energy balance errors; see docs/troubleshooting.md.)
 STICK_SLIP_FRICTION = 1.0
 STICK_SLIP_SHEAR = 3.0
 
@@ -562,16 +562,16 @@ ROW_COLUMNS = ("case", "outcome", "passed", "steps", "energy_balance_error", "wa
 
 def format_rows(rows: list[dict], width: int = 110) -> str:
     """The suite as a plain-text table (long messages wrapped under their row)."""
+    import textwrap
+
     head = f"{'case':<28} {'outcome':<7} {'pass':<5} {'steps':>7} {'E err':>9} {'wall s':>7}  message"
-    lines = [head, "-" * len(head)]
+    indent = len(head) - len("message")
+    lines = [head, "-" * max(len(head), width)]
     for r in rows:
         err = r.get("energy_balance_error")
         err_s = f"{err:9.2e}" if isinstance(err, float) else f"{'-':>9}"
-        msg = r.get("message") or ""
-        first, rest = msg[: width - 70], msg[width - 70:]
+        msg = textwrap.wrap(r.get("message") or "", max(20, width - indent)) or [""]
         lines.append(f"{r['case']:<28} {r['outcome']:<7} {'yes' if r['passed'] else 'NO':<5} {r['steps']:>7} "
-                     f"{err_s} {r['wall_s']:7.2f}  {first}")
-        while rest:
-            lines.append(" " * 70 + rest[: width - 70])
-            rest = rest[width - 70:]
+                     f"{err_s} {r['wall_s']:7.2f}  {msg[0]}")
+        lines.extend(" " * indent + m for m in msg[1:])
     return "\n".join(lines)

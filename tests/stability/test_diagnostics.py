@@ -1,0 +1,129 @@
+"""The diagnostics users read in every run's summary, on the stability scenes: the controlling
+element of the stable increment (and its part), the added mass per part, the worst element
+quality at the end, the largest penetration, the warnings, and ``mpfem run --strict``."""
+
+import copy
+import json
+
+import pytest
+
+import mpfem
+from mpfem.cli import main
+from mpfem.errors import InstabilityError
+from mpfem.study import stability as S
+
+
+def _toml(scene: dict) -> str:
+    """A TOML rendering of the plain (box-geometry) stability scenes."""
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        return repr(float(v)) if isinstance(v, float) else str(v)
+
+    lines = []
+    for name, m in scene["material"].items():
+        lines.append(f"[material.{name}]")
+        lines += [f"{k} = {value(v)}" for k, v in m.items()]
+    for key in ("part", "wall"):
+        for entry in scene.get(key, []):
+            lines.append(f"[[{key}]]")
+            lines += [f"{k} = {value(v)}" for k, v in entry.items()]
+    for key in ("solver", "output"):
+        lines.append(f"[{key}]")
+        lines += [f"{k} = {value(v)}" for k, v in scene[key].items()]
+    return "\n".join(lines) + "\n"
+
+
+def test_summary_names_the_flat_element_and_its_part():
+    """Two flat tets (dihedral 2.9 deg) control the increment: the summary names one of them,
+    with its part, and the worst element quality shows them (< 0.05 against 0.65 elsewhere)."""
+    run = S.run_case("sliver_elements")
+    s = run.result.summary
+    assert s["controlling_element"]["part"] == "cube"
+    assert s["controlling_element"]["element"] in (6, 81)  # the two flattened tets of sliver_mesh()
+    assert s["min_element_quality"] < 0.05
+
+
+def test_added_mass_per_part_and_its_warning():
+    """Mass scaling by a factor 4 adds 300 % of the mass: reported per part and as a warning."""
+    result = mpfem.run(S.isochoric_plastic_scene())
+    s = result.summary
+    assert s["added_mass_per_part"]["cube"] == pytest.approx(3.0, rel=1e-12)
+    assert s["added_mass_fraction"] == pytest.approx(3.0, rel=1e-12)
+    assert any("mass scaling adds" in w for w in s["warnings"])
+
+
+def test_soft_contact_reports_its_penetration():
+    """Walls at 0.01x the default penalty: the cube sinks ~2 % of its edge into the walls, and the
+    summary says so (the default penalty lets in 0.07 %)."""
+    soft = mpfem.run(S.wall_penalty_scene(S.SOFT_FACTOR)).summary["max_penetration"]
+    default = mpfem.run(S.wall_penalty_scene(1.0)).summary["max_penetration"]
+    assert soft > 10 * default
+    assert 0.005 < soft < 0.05
+
+
+def test_quasi_static_and_energy_warnings():
+    """A wall hitting at 0.5 c_d is dynamic (ALLKE/ALLIE > 5 %); at the default dt_safety the
+    same impact loses 4 % of the energy balance: both are warned about."""
+    remedied = mpfem.run(S.impact_scene(S.IMPACT_DT_SAFETY)).summary
+    assert any(w.startswith("ALLKE/ALLIE") for w in remedied["warnings"])
+    assert remedied["energy_balance_error"] < 0.01
+    default = mpfem.run(S.impact_scene()).summary
+    assert default["energy_balance_error"] > 0.01
+    assert any(w.startswith("energy balance error") for w in default["warnings"])
+
+
+def test_strict_run_turns_warnings_into_exit_status_4(tmp_path, capsys):
+    path = tmp_path / "scaled.toml"
+    path.write_text(_toml(S.isochoric_plastic_scene()))
+    assert main(["run", str(path)]) == 0
+    assert main(["run", str(path), "--strict"]) == 4
+    assert "mass scaling adds" in capsys.readouterr().err
+
+
+def test_verify_stability_json_rows(capsys):
+    assert main(["verify", "stability", "--json", "--case", "forced_dt_3x", "--case", "sliver_elements"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["case"] for r in rows] == ["forced_dt_3x", "sliver_elements"]
+    for r in rows:
+        assert {"case", "outcome", "message", "energy_balance_error", "steps", "wall_s"} <= set(r)
+    assert rows[0]["outcome"] == "error" and "stable limit" in rows[0]["message"]
+    assert rows[1]["outcome"] == "stable"
+
+
+# -- gaps: what the summary does not say yet (the change each needs is in the reason) -------------
+@pytest.mark.xfail(strict=True, reason="the summary names the controlling element even when a wall's penalty "
+                   "spring sets the increment (80x smaller here); it needs the controlling term "
+                   "(Simulation._summary: report min over terms of stable_dt with the term's name)")
+def test_summary_names_the_penalty_that_controls_the_increment():
+    s = mpfem.run(S.wall_penalty_scene(S.STIFF_FACTOR)).summary
+    ctrl = s["controlling_element"]
+    assert "controlling_term" in s or 0.9 * ctrl["dt_element"] == pytest.approx(s["dt"], rel=0.05)
+
+
+@pytest.mark.xfail(strict=True, reason="mass scaling to a target dt sees the elements only: the walls' penalty "
+                   "springs keep the increment 13 % below the target on the sliver mesh (47 % on the coarse "
+                   "Hertz sphere) with no warning (model.build_model / Simulation._summary)")
+def test_mass_scaling_reaches_its_target_or_says_why():
+    s = S.run_case("sliver_mass_scaled").result.summary
+    target = S.sliver_free_increment()
+    assert s["dt"] == pytest.approx(target, rel=0.01) or any("target" in w for w in s["warnings"])
+
+
+@pytest.mark.xfail(strict=True, reason="the energy blow-up check compares round-off-level energies at step 1 "
+                   "(3e-12 mJ) and stops a sound frictional run when history_every = 1 "
+                   "(Simulation._check_energy needs an absolute floor or a minimum number of steps)")
+def test_energy_check_does_not_fire_on_round_off_at_the_first_step():
+    scene = S.wall_stick_slip_scene()
+    scene["output"]["history_every"] = 1
+    try:
+        s = mpfem.run(copy.deepcopy(scene)).summary
+    except InstabilityError as exc:
+        pytest.fail(str(exc))
+    assert s["energy_balance_error"] < 1e-3
