@@ -300,7 +300,7 @@ def read_reference(path) -> Callable[[float], float]:
 
 def richardson(sizes, values) -> dict:
     """Observed order and extrapolated value from the three finest (h, f) pairs."""
-    pairs = sorted(zip(sizes, values))[:3]
+    pairs = sorted((float(h), float(f)) for h, f in zip(sizes, values))[:3]
     (h1, f1), (h2, f2), (h3, f3) = pairs
     out = {"sizes": [h1, h2, h3], "values": [f1, f2, f3], "order": None, "value": None}
     if f2 == f1 or (f3 - f2) / (f2 - f1) <= 0:
