@@ -100,6 +100,9 @@ def test_pareto_front_and_recommendation():
     assert [r["k"] for r in res.pareto()] == [1, 2, 4]
     assert res.recommend(0.04)["k"] == 2
     assert res.recommend(0.001) is None
+    for r, es in zip(rows, (50, 40, 30, 200, None)):
+        r["element_steps"] = es
+    assert res.recommend(0.06, cost="element_steps")["k"] == 3  # fewer element-steps, slower clock
     assert "k = 2" in res.recommendation_text(0.04)
     assert "No setting meets" in res.recommendation_text(0.001)
 
@@ -158,7 +161,7 @@ def test_study_cli_json_and_plot(tmp_path, capsys):
     assert png.is_file()
     assert main(["study", str(scene), "--vary", "mesh_size=0.5,0.34", "--tolerance", "0.5"]) == 0
     out = capsys.readouterr().out
-    assert "the cheapest setting is mesh_size = 0.5" in out
+    assert "is mesh_size = 0.5:" in out
     assert main(["study", str(scene), "--vary", "mesh_size"]) == 2
 
 

@@ -104,7 +104,7 @@ def _study(args) -> int:
         print(result.to_json())
     else:
         print(f"mpfem study {args.scene}: {args.quantity} against {result.reference}")
-        print(result.summary_text(args.tolerance))
+        print(result.summary_text(args.tolerance, cost=args.cost))
     if args.plot:
         path = result.plot(args.plot, tolerance=args.tolerance)
         if not args.json:
@@ -129,6 +129,8 @@ def _register_study(subparsers) -> None:
                    help=f"quantity at the end of the run (default {DEFAULT_QUANTITY}): wall.NAME.force_z, "
                         "energy.ALLIE, summary.KEY, macro.T_a, ...")
     p.add_argument("--tolerance", type=float, help="recommend the cheapest setting within this relative error")
+    p.add_argument("--cost", choices=["wall_s", "element_steps"], default="wall_s",
+                   help="what 'cheapest' means: measured wall time (default) or elements x steps (deterministic)")
     p.add_argument("--threads", type=int, help="threads of every run (overrides solver.threads)")
     p.add_argument("--json", action="store_true", help="print the rows as a JSON list")
     p.add_argument("--plot", help="write a log-log PNG of error against wall time")

@@ -46,7 +46,9 @@ value f_inf = f1 + (f1 - f2) / ((h2 / h1)^p - 1); every row then carries
 ``error_extrapolated`` = |value / f_inf - 1|.
 
 ``wall_s`` is everything a setting costs (building the mesh and the model, and the run);
-``run_s`` the step loop alone. Wall times on a shared machine are noisy (a few tens of %).
+``run_s`` the step loop alone; ``element_steps`` = elements x steps, the deterministic cost
+measure. Wall times on a shared machine are noisy (a few tens of %): ``recommend(tol,
+cost="element_steps")`` ranks by the deterministic measure instead.
 """
 
 from __future__ import annotations
@@ -347,13 +349,14 @@ class StudyResult:
                 best = r[key]
         return front
 
-    def recommend(self, tolerance: float, key: str = "error") -> dict | None:
-        """The cheapest completed row (in wall time) whose error is within ``tolerance``."""
+    def recommend(self, tolerance: float, key: str = "error", cost: str = "wall_s") -> dict | None:
+        """The cheapest completed row whose error is within ``tolerance``; ``cost`` is "wall_s"
+        (measured) or "element_steps" (elements x steps: deterministic, for a busy machine)."""
         ok = [r for r in self._scored(key) if r[key] <= tolerance]
-        return min(ok, key=lambda r: r["wall_s"]) if ok else None
+        return min(ok, key=lambda r: (r[cost], r["wall_s"])) if ok else None
 
-    def recommendation_text(self, tolerance: float, key: str = "error") -> str:
-        r = self.recommend(tolerance, key)
+    def recommendation_text(self, tolerance: float, key: str = "error", cost: str = "wall_s") -> str:
+        r = self.recommend(tolerance, key, cost)
         if r is None:
             scored = self._scored(key)
             if not scored:
@@ -369,9 +372,10 @@ class StudyResult:
             extra.append(f"its energy balance error is {r['energy_balance_error']:.2%}")
         if r.get("added_mass_fraction", 0.0) > 0.10:
             extra.append(f"it adds {r['added_mass_fraction']:.1%} mass")
+        by = "wall time" if cost == "wall_s" else "elements x steps"
         text = (f"For a {tolerance:.3g} tolerance on {self.quantity} (reference: {self.reference}), the cheapest "
-                f"setting is {self._knob_text(r)}: error {r[key]:.3g}, {r['wall_s']:.3g} s, {r['elements']} "
-                f"elements, {r['steps']} steps.")
+                f"setting (by {by}) is {self._knob_text(r)}: error {r[key]:.3g}, {r['wall_s']:.3g} s, "
+                f"{r['elements']} elements, {r['steps']} steps.")
         if extra:
             text += " Check it: " + "; ".join(extra) + "."
         return text
@@ -400,7 +404,7 @@ class StudyResult:
             lines.append(line)
         return "\n".join(lines)
 
-    def summary_text(self, tolerance: float | None = None) -> str:
+    def summary_text(self, tolerance: float | None = None, cost: str = "wall_s") -> str:
         lines = [self.table()]
         rich = self.richardson
         if rich:
@@ -414,7 +418,7 @@ class StudyResult:
             lines.append("Pareto front (wall time, error): " + "; ".join(
                 f"{self._knob_text(r)} ({r['wall_s']:.3g} s, {r['error']:.3g})" for r in front))
         if tolerance is not None:
-            lines.append(self.recommendation_text(tolerance))
+            lines.append(self.recommendation_text(tolerance, cost=cost))
         lines.extend(self.notes)
         return "\n".join(lines)
 
@@ -499,6 +503,7 @@ def run(scene, vary: dict | None = None, reference: str | None = None, quantity:
             result = sc.simulation().run()
         except MpfemError as exc:
             row.update(status="unstable", message=str(exc), wall_s=time.perf_counter() - t0, elements=None,
+                       element_steps=None,
                        steps=getattr(exc, "step", None), dt=None, added_mass_fraction=None, energy_balance_error=None,
                        max_ke_ie_ratio=None, value=None, reference=None, error=None)
             rows.append(row)
@@ -518,6 +523,7 @@ def run(scene, vary: dict | None = None, reference: str | None = None, quantity:
             ref, value_cmp = ref_curve(float(result.history["time"][-1])), value
         row.update(status="completed", elements=s["elements"], steps=s["steps"], dt=s["dt"],
                    added_mass_fraction=s["added_mass_fraction"], wall_s=wall_s, run_s=s["wall_s"],
+                   element_steps=s["elements"] * s["steps"],
                    energy_balance_error=s["energy_balance_error"], max_ke_ie_ratio=s["max_ke_ie_ratio"],
                    value=value, reference=ref, error=_rel(value_cmp, ref), warnings=list(s["warnings"]))
         rows.append(row)
