@@ -17,7 +17,7 @@ PENETRATION_FRACTION = 0.03
 
 @pytest.fixture(scope="module")
 def coarse_pair():
-    return run_hertz_pair(0.04, radius_ratio=0.2, duration=4e-5, target_dt=4e-8)
+    return run_hertz_pair(0.04, duration=4e-5, target_dt=4e-8)
 
 
 def test_penetration_is_a_small_fraction_of_the_element_size(coarse_pair):
@@ -30,8 +30,9 @@ def test_penetration_is_a_small_fraction_of_the_element_size(coarse_pair):
 
 @pytest.mark.slow
 def test_force_approach_matches_hertz():
-    """Contact mesh 0.014 mm (a/R = 0.1 at the end): the contact force against the approach
-    of the centres is within 3 % of Hertz (R* = R/2) at the end and in RMS over the curve."""
-    r = run_hertz_pair(0.014, radius_ratio=0.1)
+    """Contact mesh 0.02 mm (a/R = 0.2 at the end, ~9 facets across the contact diameter):
+    the contact force against the approach of the centres is within 3 % of Hertz (R* = R/2,
+    with the finite-sphere term of ``pair_force``) at the end and in RMS over the curve."""
+    r = run_hertz_pair(0.02)
     assert abs(r["force_rel_error"]) < 0.03
     assert r["rms_rel_error"] < 0.03

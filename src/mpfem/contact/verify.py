@@ -2,25 +2,28 @@
 
 Set-up (shared by the tests and ``mpfem verify hertz-pair``): spheres A and B of radius R,
 centres at z = -R and z = +R, touching at the origin, pushed together quasi-statically by two
-frictionless rigid walls behind them (z = -2R and z = +2R), each moving by ``approach`` with the
-smooth-step amplitude over the run. The particle contact under test is the frictionless
-``ParticleContact``; the walls only load the spheres.
+rigid walls behind them (z = -2R and z = +2R), each moving by delta (the final approach of
+the centres) with the smooth-step amplitude over ``DURATION``. The contact under test is
+``ParticleContact`` with ``PAIR_FRICTION`` (which leaves Hertz unchanged between identical
+spheres, and keeps the stacked pair from buckling sideways); the walls only load the spheres.
 
-Hertz for two equal spheres: R* = R / 2, 1/E* = 2 (1 - nu^2) / E, with the approach of the
-centres delta::
+Reference. Hertz for two equal spheres: R* = R / 2, 1/E* = 2 (1 - nu^2) / E::
 
-    N = 4/3 E* sqrt(R*) delta^(3/2),    a = sqrt(R* delta)
+    N = 4/3 E* sqrt(R*) delta_H^(3/2),    a = sqrt(R* delta_H)
 
-The identical wall contact (sphere on a rigid plane, R* = R, E* = E / (1 - nu^2)) has the same
-contact radius at the same force, so each sphere is loaded alike at both poles and its centroid
-stays at its centre: delta is measured as the approach of the two spheres' centroids (weights:
-the unscaled nodal masses) and N as the contact force between the spheres.
+By symmetry the pair contact is a sphere on a rigid frictionless plane, and the wall contact is
+the same contact (same radius at the same force), so each sphere is loaded alike at both poles
+and its centroid stays at its centre: delta is measured as the approach of the two centroids
+(weights: the unscaled nodal masses) and N as the contact force between the spheres. In a
+sphere the approach is measured from the centre, not from far away in a half-space, and the
+load on the opposite pole pushes back: delta = delta_H(N) - 2 c N (``centre_compliance``, the
+finite-sphere term of ``mpfem.study.reference``), ``pair_force`` solves it for N. Plain Hertz
+(``hertz_force``) lies 4-9 % below it at a / R = 0.1-0.2.
 
-Meshes: gmsh balls refined to ``mesh_size`` within 1.5 a_max of both poles (the poles are
-geometry vertices, so a node sits exactly at each), graded to ``BULK_SIZE_FACTOR`` times that
-(at most R / 4) in the bulk. Mass scaling with a target increment at the median element's
-limit keeps the run cheap; the loading time ``LOADING_PERIODS`` times 2R / c_d keeps it
-quasi-static (ALLKE / ALLIE is reported).
+Meshes: gmsh balls refined to ``mesh_size`` within ``REFINE_RADIUS_FACTOR`` final contact
+radii of both poles (the poles are geometry vertices, so a node sits exactly at each), graded
+by ``SIZE_GRADING`` to ``BULK_SIZE_FACTOR`` times that (at most R / 5) in the bulk. Mass
+scaling to ``TARGET_DT`` adds mass only in the refined caps; ALLKE / ALLIE is reported.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ DENSITY = 1.48e-9
 #: approach of the centres is delta = (a/R)^2 R^2 / R* = 2 (a/R)^2 R.
 RADIUS_RATIO = 0.2
 #: The mesh is refined to the contact size within this many final contact radii of each pole.
-REFINE_RADIUS_FACTOR = 3.0
+REFINE_RADIUS_FACTOR = 1.5
 #: Growth of the mesh size per unit distance beyond the refined caps: the Hertz field decays
 #: like (a / r)^2, so the strain energy a few a out still matters; a steep jump to the bulk
 #: size makes the linear tets there visibly too stiff (+8 % force at a / R = 0.1 with a jump
@@ -71,10 +74,38 @@ DEFAULT_SIZES = (0.03, 0.02, 0.014)
 
 
 def hertz_force(delta, radius=RADIUS, E=YOUNG, nu=POISSON):
-    """Hertz force (N) of two equal spheres at centre approach delta (mm)."""
+    """Hertz force (N) of two equal spheres at centre approach delta (mm), half-space theory."""
     e_star = E / (2.0 * (1.0 - nu * nu))
     r_star = radius / 2.0
     return 4.0 / 3.0 * e_star * math.sqrt(r_star) * np.maximum(delta, 0.0) ** 1.5
+
+
+def centre_compliance(radius=RADIUS, E=YOUNG, nu=POISSON) -> float:
+    """c (mm/N): a sphere loaded by N at both poles, contact-to-centre approach delta_H - c N.
+
+    The finite-sphere term of ``mpfem.study.reference.platen_centre_compliance`` (the lead's
+    derivation): Hertz's delta_H is measured from points far away in a half-space; in a sphere
+    the reference is the centre, and the load at the opposite pole, 2R away, pushes the contact
+    back by its Boussinesq far field u(2R) = N (1 + nu)(3 - 2 nu) / (4 pi E R) = c N.
+    """
+    return (1.0 + nu) * (3.0 - 2.0 * nu) / (4.0 * math.pi * E * radius)
+
+
+def pair_force(delta, radius=RADIUS, E=YOUNG, nu=POISSON):
+    """Reference force (N) of the two-sphere test at centre approach delta (mm): each sphere is
+    loaded at both poles (the pair contact and its wall), so delta = delta_H,pair(N) - 2 c N with
+    ``centre_compliance`` c; solved on the rising branch by Newton from the Hertz force.
+    The term stiffens the curve by ~4 % at a / R = 0.1 and ~9 % at a / R = 0.2 for MCC."""
+    c2 = 2.0 * centre_compliance(radius, E, nu)
+    d = np.atleast_1d(np.asarray(delta, dtype=np.float64))
+    N = hertz_force(d, radius, E, nu)
+    k = hertz_force(1.0, radius, E, nu)  # N = k delta_H^1.5
+    for _ in range(50):  # f(N) = (N / k)^(2/3) - c2 N - delta, convex: Newton from below converges
+        dh = (np.maximum(N, 1e-300) / k) ** (2.0 / 3.0)
+        f = dh - c2 * N - d
+        fp = 2.0 / 3.0 * dh / np.maximum(N, 1e-300) - c2
+        N = np.where(d > 0, N - f / fp, 0.0)
+    return N if np.ndim(delta) else float(N[0])
 
 
 def contact_refined_sphere(radius, mesh_size, refine_radius, center=(0.0, 0.0, 0.0), bulk_size=None,
@@ -183,7 +214,7 @@ def run_hertz_pair(mesh_size, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4
     d = np.asarray(curve["approach"])
     f = np.asarray(curve["force"])
     scored = d > SCORED_FROM * delta
-    ref = hertz_force(d[scored])
+    ref = pair_force(d[scored])
     rel = (f[scored] - ref) / ref
     return {
         "mesh_size": float(mesh_size),
