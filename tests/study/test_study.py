@@ -178,3 +178,24 @@ def test_hertz_reference_on_the_coarse_sphere():
     assert row["reference"] == pytest.approx(platen_sphere_force(delta, RADIUS, YOUNG, POISSON), rel=1e-3)
     assert row["error"] < 0.05
     assert math.isfinite(row["wall_s"])
+
+
+def test_macro_quantity_of_a_box_of_six_walls():
+    """A cube filling a box of six walls, the top wall pressed 2 %: macro.relative_density is the
+    cube's reference volume over the final box volume (1 / 0.98), and the axial Kirchhoff stress
+    is compressive (positive) and close to the laterally confined modulus times the strain
+    (E (1 - nu) / ((1 + nu)(1 - 2 nu)) * 0.02 = 48 MPa, less the walls' penalty compliance)."""
+    import copy
+
+    scene = copy.deepcopy(CUBE)
+    scene["part"][0]["mesh_size"] = 0.5
+    scene["wall"][1].pop("friction")
+    for name, axis, sign in (("xmin", 0, 1.0), ("xmax", 0, -1.0), ("ymin", 1, 1.0), ("ymax", 1, -1.0)):
+        point, normal = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        point[axis] = 0.0 if sign > 0 else 1.0
+        normal[axis] = sign
+        scene["wall"].append({"name": name, "point": point, "normal": normal})
+    rho = mpfem.study.run(scene, quantity="macro.relative_density").rows[0]["value"]
+    assert rho == pytest.approx(1.0 / 0.98, rel=1e-9)
+    T_a = mpfem.study.run(scene, quantity="macro.T_a").rows[0]["value"]
+    assert 30.0 < T_a < 50.0
