@@ -194,8 +194,9 @@ def apply_knobs(scene: dict, knobs: dict) -> dict:
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 
-def evaluate(quantity: str, result) -> float:
-    """The quantity (see the module docstring) at the end of ``result``."""
+def evaluate(quantity: str, result, wall_normals: dict | None = None) -> float:
+    """The quantity (see the module docstring) at the end of ``result``; ``wall_normals``
+    ({name: unit normal}) is needed by the ``macro.*`` quantities."""
     h, s = result.history, result.summary
     parts = quantity.split(".")
     try:
@@ -209,7 +210,7 @@ def evaluate(quantity: str, result) -> float:
         if parts[0] == "summary" and len(parts) == 2:
             return float(s[parts[1]])
         if parts[0] == "macro" and len(parts) == 2:
-            return float(np.asarray(macro_measures(result)[parts[1]])[-1])
+            return float(np.asarray(macro_measures(result, wall_normals or {})[parts[1]])[-1])
     except (KeyError, IndexError, TypeError) as exc:
         raise InputError("--quantity", f"{quantity!r} is not in this run's output ({exc})",
                          "e.g. wall.top.force_z, energy.ALLIE, summary.max_penetration, macro.T_a") from None
@@ -217,7 +218,7 @@ def evaluate(quantity: str, result) -> float:
                      "e.g. wall.top.force_z, energy.ALLIE, summary.max_penetration, macro.T_a")
 
 
-def macro_measures(result) -> dict:
+def macro_measures(result, wall_normals: dict) -> dict:
     """``mpfem.post.macro.box_measures`` of a box of six walls (normals +-x, +-y, +-z), the
     axial axis z; the solid volume is the particles' reference volume."""
     from mpfem.post.macro import box_measures
@@ -227,7 +228,7 @@ def macro_measures(result) -> dict:
     for axis in range(3):
         pair = {}
         for name, rec in walls.items():
-            n = _wall_normal(result, name)
+            n = wall_normals.get(name)
             if n is not None and abs(abs(n[axis]) - 1.0) < 1e-9:
                 pair[np.sign(n[axis])] = (rec, n)
         if set(pair) != {-1.0, 1.0}:
@@ -238,11 +239,6 @@ def macro_measures(result) -> dict:
         # the reaction on a wall is the force of the body on it; compressive positive: F . (-n)
         forces.append(0.5 * (-(lo["force"] @ n_lo) - (hi["force"] @ n_hi)))
     return box_measures(np.column_stack(lengths), np.column_stack(forces), float(result.model.volume0.sum()))
-
-
-def _wall_normal(result, name):
-    normals = getattr(result, "_study_wall_normals", {})
-    return normals.get(name)
 
 
 def hertz_reference(result, scene) -> float:
@@ -511,10 +507,10 @@ def run(scene, vary: dict | None = None, reference: str | None = None, quantity:
             if progress:
                 progress(row)
             continue
-        result._study_wall_normals = {w.name: np.asarray(w.normal) / np.linalg.norm(w.normal) for w in sc.walls}
         wall_s = time.perf_counter() - t0
         s = result.summary
-        value = evaluate(quantity, result)
+        normals = {w.name: np.asarray(w.normal) / np.linalg.norm(w.normal) for w in sc.walls}
+        value = evaluate(quantity, result, normals)
         if reference == "hertz":
             ref, value_cmp = hertz_reference(result, sc), abs(value)
         elif reference == "finest":
