@@ -199,3 +199,16 @@ def test_macro_quantity_of_a_box_of_six_walls():
     assert rho == pytest.approx(1.0 / 0.98, rel=1e-9)
     T_a = mpfem.study.run(scene, quantity="macro.T_a").rows[0]["value"]
     assert 30.0 < T_a < 50.0
+
+
+def test_contact_force_quantity_balances_the_wall_force():
+    """A block pressed onto a base by the top wall, at rest at the end of the smooth step: the
+    contact force on the block equals the top wall's reaction (measured: 0.18 % apart; 2 %
+    allowed for the residual dynamics, ALLKE/ALLIE 0.018)."""
+    from mpfem.study.stability import MCC_ELASTIC, _blocks
+
+    scene = _blocks(MCC_ELASTIC, MCC_ELASTIC, {"friction": 0.0}, strain=0.01, duration=2.0e-5, divisions=2)
+    contact = mpfem.study.run(scene, quantity="contact.block.force_z").rows[0]["value"]
+    wall = mpfem.study.run(scene, quantity="wall.top.force_z").rows[0]["value"]
+    assert contact > 0
+    assert contact == pytest.approx(wall, rel=0.02)

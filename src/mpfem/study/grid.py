@@ -22,7 +22,8 @@ Knobs
 Quantities (the value at the end of the run)
 --------------------------------------------
 ``wall.NAME.force_x|force_y|force_z|force`` (N; ``force`` is the magnitude),
-``wall.NAME.position_z``, ``wall.NAME.displacement_z`` (mm), ``energy.ALLIE`` etc. (mJ),
+``wall.NAME.position_z``, ``wall.NAME.displacement_z`` (mm), ``contact.PART.force_z`` (the
+particle-contact force on PART, N), ``energy.ALLIE`` etc. (mJ),
 ``summary.KEY`` (e.g. ``summary.max_penetration``), ``macro.KEY`` for a box of six walls with
 normals along +-x, +-y, +-z (``macro.T_a``, ``macro.relative_density``, ... of
 ``mpfem.post.macro.box_measures``, axial axis z).
@@ -33,7 +34,7 @@ References
                 finite-sphere term (``mpfem.study.reference.platen_sphere_force``) at the
                 platen's final displacement; two spheres -> Hertz for two equal spheres
                 (``mpfem.contact.verify.hertz_force``) at the final approach of their centroids.
-                The quantity must be a wall force; its magnitude is compared.
+                The quantity must be a force (wall or contact); its magnitude is compared.
 ``"finest"``    the run with the most elements (then the most steps) is the reference; its own
                 ``error`` is None.
 ``FILE.csv``    a reference value (one row with a ``value`` column) or a curve (columns
@@ -194,12 +195,22 @@ def apply_knobs(scene: dict, knobs: dict) -> dict:
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 
-def evaluate(quantity: str, result, wall_normals: dict | None = None) -> float:
+def evaluate(quantity: str, result, wall_normals: dict | None = None, terms=()) -> float:
     """The quantity (see the module docstring) at the end of ``result``; ``wall_normals``
-    ({name: unit normal}) is needed by the ``macro.*`` quantities."""
+    ({name: unit normal}) is needed by the ``macro.*`` quantities, the run's ``terms`` by
+    ``contact.*``."""
     h, s = result.history, result.summary
     parts = quantity.split(".")
     try:
+        if parts[0] == "contact" and len(parts) == 3:
+            from mpfem.contact.penalty import ParticleContact
+
+            contact = next(t for t in terms if isinstance(t, ParticleContact))
+            f = contact.part_forces(result.model)[result.model.part_index(parts[1])]
+            name, _, axis = parts[2].partition("_")
+            if name != "force":
+                raise KeyError(parts[2])
+            return float(np.linalg.norm(f)) if not axis else float(f[_AXES[axis]])
         if parts[0] == "wall" and len(parts) == 3:
             rec = h["walls"][parts[1]]
             name, _, axis = parts[2].partition("_")
@@ -211,6 +222,8 @@ def evaluate(quantity: str, result, wall_normals: dict | None = None) -> float:
             return float(s[parts[1]])
         if parts[0] == "macro" and len(parts) == 2:
             return float(np.asarray(macro_measures(result, wall_normals or {})[parts[1]])[-1])
+    except StopIteration:
+        raise InputError("--quantity", f"{quantity!r} needs particle contact", "the scene has no [contact]") from None
     except (KeyError, IndexError, TypeError) as exc:
         raise InputError("--quantity", f"{quantity!r} is not in this run's output ({exc})",
                          "e.g. wall.top.force_z, energy.ALLIE, summary.max_penetration, macro.T_a") from None
@@ -495,8 +508,9 @@ def run(scene, vary: dict | None = None, reference: str | None = None, quantity:
         if threads is not None:
             data.setdefault("solver", {})["threads"] = int(threads)
         sc = Scene.from_dict(data, base_dir=getattr(build, "base_dir", None))
+        sim = sc.simulation()
         try:
-            result = sc.simulation().run()
+            result = sim.run()
         except MpfemError as exc:
             row.update(status="unstable", message=str(exc), wall_s=time.perf_counter() - t0, elements=None,
                        element_steps=None,
@@ -510,7 +524,7 @@ def run(scene, vary: dict | None = None, reference: str | None = None, quantity:
         wall_s = time.perf_counter() - t0
         s = result.summary
         normals = {w.name: np.asarray(w.normal) / np.linalg.norm(w.normal) for w in sc.walls}
-        value = evaluate(quantity, result, normals)
+        value = evaluate(quantity, result, normals, sim.terms)
         if reference == "hertz":
             ref, value_cmp = hertz_reference(result, sc), abs(value)
         elif reference == "finest":
