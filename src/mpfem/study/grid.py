@@ -499,7 +499,7 @@ def run(scene, vary: dict | None = None, reference: str | None = None, quantity:
     if reference not in ("hertz", "finest"):
         ref_curve = read_reference(reference)
     knobs = list(vary)
-    rows, results = [], []
+    rows = []
     for values in itertools.product(*vary.values()) if vary else [()]:
         setting = dict(zip(knobs, values))
         row = dict(setting)
@@ -517,7 +517,6 @@ def run(scene, vary: dict | None = None, reference: str | None = None, quantity:
                        steps=getattr(exc, "step", None), dt=None, added_mass_fraction=None, energy_balance_error=None,
                        max_ke_ie_ratio=None, value=None, reference=None, error=None)
             rows.append(row)
-            results.append(None)
             if progress:
                 progress(row)
             continue
@@ -537,7 +536,6 @@ def run(scene, vary: dict | None = None, reference: str | None = None, quantity:
                    energy_balance_error=s["energy_balance_error"], max_ke_ie_ratio=s["max_ke_ie_ratio"],
                    value=value, reference=ref, error=_rel(value_cmp, ref), warnings=list(s["warnings"]))
         rows.append(row)
-        results.append(result)
         if progress:
             progress(row)
     notes = []
