@@ -38,4 +38,5 @@ def test_case_is_stable_or_stops_with_a_named_cause(case):
     else:
         assert case.error_pattern is None or re.search(case.error_pattern, row["message"], re.IGNORECASE), \
             row["message"]
+        assert case.error_by_step is None or row["steps"] <= case.error_by_step
     assert row["passed"]

@@ -408,6 +408,8 @@ class Case:
     report_overlaps: bool = False
     #: record ALLFD at every step (``AllfdProbe``)
     probe_allfd: bool = False
+    #: an error must come at or before this step ("within a few steps", "before the first step")
+    error_by_step: int | None = None
     notes: str = ""
 
 
@@ -433,9 +435,9 @@ CASES: tuple[Case, ...] = (
     Case("sliver_mass_scaled", "the same mesh, mass scaling to the sliver-free dt: added mass reported",
          lambda: sliver_scene(sliver_free_increment()), checks=(_check_sliver_scaled,)),
     Case("dt_safety_2", "dt_safety = 2: detected within a few steps", lambda: large_dt_scene(dt_safety=2.0),
-         expect=("error",), error_pattern=r"dt_safety"),
+         expect=("error",), error_pattern=r"dt_safety", error_by_step=25),
     Case("forced_dt_3x", "forced dt = 3x the stable limit", lambda: large_dt_scene(forced_factor=3.0),
-         expect=("error",), error_pattern=r"stable limit"),
+         expect=("error",), error_pattern=r"stable limit", error_by_step=25),
     Case("high_speed_impact", "wall hits a J2 cube at 0.5 c_d (~640 m/s), default dt_safety 0.9", impact_scene,
          expect=("stable", "error"), error_pattern=r"element \d+ of part",
          notes="needs a wall-speed bound on the increment (RigidWall.stable_dt), see docs/troubleshooting.md"),
@@ -445,7 +447,7 @@ CASES: tuple[Case, ...] = (
          expect=("stable", "error"), error_pattern=r"element \d+ of part .*(increment|remesh)",
          checks=(_check_die_density,)),
     Case("initial_overlap", "block sunk 0.05 mm into its base at the start", overlap_scene,
-         expect=("error",), error_pattern=r"overlap", contact=True, report_overlaps=True,
+         expect=("error",), error_pattern=r"overlap", contact=True, report_overlaps=True, error_by_step=0,
          notes="must be reported before the first step (step 0), not turned into a contact force"),
     Case("stick_slip_walls_mu1", "mu = 1 walls press and drag a cube: ALLFD >= 0 and non-decreasing",
          wall_stick_slip_scene, checks=(_check_allfd,), probe_allfd=True),
@@ -503,21 +505,21 @@ def run_case(case: Case | str) -> CaseRun:
 
     case = get_case(case) if isinstance(case, str) else case
     t0 = time.perf_counter()
-    scene = Scene.from_dict(copy.deepcopy(case.scene()))
-    sim = scene.simulation()
-    row = {"case": case.name, "description": case.description, "expected": "|".join(case.expect),
-           "elements": sim.model.n_elements}
-    if case.report_overlaps:
-        from mpfem.contact.penalty import ParticleContact
-
-        for term in sim.terms:
-            if isinstance(term, ParticleContact):
-                row["initial_overlap"] = term.initial_overlaps(sim.model)
-    if case.probe_allfd:
-        sim.terms.append(AllfdProbe(sim.terms))
+    row = {"case": case.name, "description": case.description, "expected": "|".join(case.expect)}
     out = CaseRun(row=row)
     sim_dt_limit = None
     try:
+        # an overlap check before the first step may come as an InputError from building the run
+        sim = Scene.from_dict(copy.deepcopy(case.scene())).simulation()
+        row["elements"] = sim.model.n_elements
+        if case.report_overlaps:
+            from mpfem.contact.penalty import ParticleContact
+
+            for term in sim.terms:
+                if isinstance(term, ParticleContact):
+                    row["initial_overlap"] = term.initial_overlaps(sim.model)
+        if case.probe_allfd:
+            sim.terms.append(AllfdProbe(sim.terms))
         result = sim.run()
     except MpfemError as exc:
         out.error = exc
@@ -548,6 +550,8 @@ def run_case(case: Case | str) -> CaseRun:
     ok = row["outcome"] in case.expect
     if ok and row["outcome"] == "error" and case.error_pattern:
         ok = re.search(case.error_pattern, row["message"], flags=re.IGNORECASE) is not None
+    if ok and row["outcome"] == "error" and case.error_by_step is not None:
+        ok = (row["steps"] or 0) <= case.error_by_step
     row["passed"] = bool(ok)
     return out
 
