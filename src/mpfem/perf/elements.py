@@ -27,7 +27,7 @@ import numpy as np
 E_MCC, NU_MCC, RHO_MCC = 1500.0, 0.35, 1.48e-9
 HARDENING_MCC = ((0.0, 45.0), (0.2, 60.0), (1.0, 100.0))
 #: Engineering strain imposed per step by the initial velocity field (dimensionless): yield
-#: (sigma_y / E = 0.03) is reached after about 30 steps of warm-up.
+#: (sigma_y / E = 0.03) is reached after about 10 steps of the warm-up.
 STRAIN_PER_STEP = 3.0e-3
 #: Edge length of the benchmark box (mm); the element size follows from the element count.
 BOX_EDGE = 1.0
@@ -100,7 +100,9 @@ def element_benchmark(kind: str, n_tets: int, threads: int, steps: int = 20, rep
     """Median ns per element-step of ``kind`` over ``repeats`` timed blocks of ``steps`` steps.
 
     Each repetition restarts from the same warmed-up state copy, so every block times the same
-    work. Returns a dict with the median, min, max and all samples, the load average.
+    work. Returns a dict with the median, min, max and all samples (wall clock), the median
+    process CPU time per element-step (all threads summed: on one thread it is the figure that
+    does not grow with the neighbours' load), and the load average.
     """
     import numba
 
@@ -115,11 +117,13 @@ def element_benchmark(kind: str, n_tets: int, threads: int, steps: int = 20, rep
         state.dt = dt
         InternalForce().apply(model, state)
         bare_steps(model, state, dt, warmup)
-        samples = []
+        samples, cpu = [], []
         for _ in range(repeats):
             s = _copy_state(state)
             t0 = time.perf_counter()
+            c0 = time.process_time()
             bare_steps(model, s, dt, steps)
+            cpu.append(1e9 * (time.process_time() - c0) / (steps * model.n_elements))
             samples.append(1e9 * (time.perf_counter() - t0) / (steps * model.n_elements))
         ok = bool(np.all(state.elem_dt > 0))
     finally:
@@ -135,6 +139,8 @@ def element_benchmark(kind: str, n_tets: int, threads: int, steps: int = 20, rep
         "ns_min": min(samples),
         "ns_max": max(samples),
         "samples": samples,
+        "cpu_ns_per_element_step": statistics.median(cpu),
+        "cpu_samples": cpu,
         "plastic_fraction": plastic_fraction(s),
         "valid": ok,
         "loadavg": list(os.getloadavg()),
