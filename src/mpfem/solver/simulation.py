@@ -208,6 +208,8 @@ class Simulation:
                 remaining = self.duration - state.t
                 finished = remaining <= TIME_TOLERANCE * self.duration or (
                     self.max_steps is not None and state.step >= self.max_steps)
+                if not finished:
+                    L.dt_min_seen = min(L.dt_min_seen, dt_new)  # the stable increment, before clipping
                 dt_new = min(dt_new, remaining)
                 if finished or state.step % self.history_every == 0:
                     energies = hist.energies(state)
@@ -225,7 +227,6 @@ class Simulation:
                     fields.write(state)
                 if finished:
                     break
-                L.dt_min_seen = min(L.dt_min_seen, dt_new)
                 K.kick_drift(state.force, model.inv_mass, state.v, state.x, 0.5 * (state.dt + dt_new), dt_new)
                 state.dt = dt_new
                 state.t += dt_new

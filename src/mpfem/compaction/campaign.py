@@ -1,0 +1,107 @@
+"""Load-path campaigns: several compaction tests on one packing, in parallel, then the table of
+states at equal complementary work per unit volume (the input of the Cocks–Sinka fit).
+
+Runs go to local processes (``concurrent.futures``) or, given a scheduler address, to a
+dask.distributed cluster; both are driven through the same submit/result interface. A path
+whose folder already holds a completed ``summary.json`` is not run again.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from mpfem.errors import InputError
+
+#: Complementary-work levels (MJ/m^3) of the thesis's Appendix table.
+THESIS_LEVELS = (5, 10, 15, 20, 25, 30, 40, 47, 55, 60, 70)
+
+
+def slug(path_name: str) -> str:
+    """Folder name of a path: 'SR -1/6' -> 'sr_m1_6', 'Closed die' -> 'closed_die'."""
+    s = path_name.lower().replace("-", "m").replace("/", "_").replace(".", "p")
+    return re.sub(r"[^a-z0-9_]+", "_", s).strip("_")
+
+
+def run_path(spec_json: str, out_dir: str) -> dict:
+    """Run one path (in a worker process); return the figures the campaign report lists."""
+    from mpfem.compaction.cell import CompactionSpec, CompactionTest
+
+    spec = CompactionSpec.from_json(spec_json)
+    result = CompactionTest(spec, out_dir=out_dir).run()
+    s = result.summary
+    return {k: s[k] for k in ("path", "status", "relative_density_final", "axial_stress_final", "wall_s",
+                              "energy_balance_error", "max_ke_ie_ratio", "steps")}
+
+
+def completed(folder: Path) -> dict | None:
+    f = folder / "summary.json"
+    if not f.is_file():
+        return None
+    try:
+        s = json.loads(f.read_text())
+    except ValueError:
+        return None
+    return s if s.get("status") == "completed" and (folder / "compact.h5").is_file() else None
+
+
+def _executor(workers: int, scheduler: str | None):
+    if scheduler:
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            raise InputError("--scheduler", "dask.distributed is not installed",
+                             "pip install 'mpfem[campaign]'") from None
+        return Client(scheduler)
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=max(1, workers))
+
+
+def run_campaign(args, spec_from_args) -> dict:
+    from mpfem.compaction.path import THESIS_PATHS, LoadingPath
+
+    names = list(THESIS_PATHS) if args.paths == "all" else [LoadingPath.parse(p).name for p in args.paths.split(",")]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs, rows = {}, []
+    pool = None
+    try:
+        for name in names:
+            folder = out / slug(name)
+            done = completed(folder)
+            if done is not None:
+                rows.append({"path": name, "status": "skipped", **{k: done.get(k) for k in (
+                    "relative_density_final", "axial_stress_final", "wall_s")}})
+                continue
+            if pool is None:
+                pool = _executor(args.workers, args.scheduler)
+            spec = spec_from_args(args, name)
+            jobs[name] = pool.submit(run_path, spec.to_json(), str(folder))
+        for name, fut in jobs.items():
+            rows.append(fut.result())
+    finally:
+        if pool is not None:
+            (pool.close if hasattr(pool, "close") and args.scheduler else pool.shutdown)()
+    levels = [float(v) for v in args.levels.split(",")] if getattr(args, "levels", None) else THESIS_LEVELS
+    table = write_table(out, names, levels)
+    return {"paths": rows, "table": str(table)}
+
+
+def write_table(out: Path, names, levels) -> Path:
+    """Read every path's macroscopic history and write ``cwd_table.csv`` (thesis layout)."""
+    from mpfem.compaction.cell import CompactionSpec
+    from mpfem.io.history import read_history
+    from mpfem.post import equal_work_table, write_equal_work_table
+
+    paths, density = {}, None
+    for name in names:
+        folder = out / slug(name)
+        history, _ = read_history(folder / "compact.h5")
+        paths[name] = {k: np.asarray(v) for k, v in history["macro"].items()}
+        density = CompactionSpec.from_json((folder / "compaction.json").read_text()).density
+    rows = equal_work_table(paths, levels, solid_density=density)
+    return write_equal_work_table(out / "cwd_table.csv", rows)
