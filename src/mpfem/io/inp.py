@@ -318,7 +318,8 @@ def write_deck(path, parts: list[DeckPart], walls: list[DeckWall] = (), *, dt: f
         lines.extend(vel_lines)
 
     increments = max(1, int(round(duration / dt)))
-    lines.append(f"*STEP, NLGEOM, INC={increments + 10}")
+    # INC: room for CalculiX to cut the increment to its own stable estimate (it does so silently)
+    lines.append(f"*STEP, NLGEOM, INC={100 * increments + 100}")
     lines.append("*DYNAMIC, EXPLICIT")
     lines.append(f"{_g(dt)}, {_g(increments * dt)}, {_g(DT_MIN_FRACTION * dt)}, {_g(dt)}")
     b1, b2 = bulk_viscosity

@@ -88,12 +88,13 @@ def radial_return_increment(q_trial, eps_p, mu, table_eps, table_sig, n_rows, fi
 
 
 @nb.njit(cache=True, inline="always")
-def hughes_winget_rotate(s, wx, wy, wz):
-    """Rotate the symmetric tensor s (6,) in place by Q = I + c (A + A^2), the Cayley transform
-    of the half spin increment A = skew with axial vector (wx, wy, wz)."""
-    c = 2.0 / (1.0 + wx * wx + wy * wy + wz * wz)
+def hughes_winget_rotated(s00, s11, s22, s01, s12, s20, wx, wy, wz):
+    """Q S Q^T for the symmetric S = (s00, s11, s22, s01, s12, s20), Q = I + c (A + A^2) the
+    Cayley transform of the half spin increment A = skew with axial vector (wx, wy, wz),
+    c = 2 / (1 + |w|^2). Scalars in, six scalars out (no array traffic in the element loop)."""
     # A = [[0, -wz, wy], [wz, 0, -wx], [-wy, wx, 0]]; A^2 = w w^T - |w|^2 I
     w2 = wx * wx + wy * wy + wz * wz
+    c = 2.0 / (1.0 + w2)
     q00 = 1.0 + c * (wx * wx - w2)
     q11 = 1.0 + c * (wy * wy - w2)
     q22 = 1.0 + c * (wz * wz - w2)
@@ -103,7 +104,6 @@ def hughes_winget_rotate(s, wx, wy, wz):
     q12 = c * (-wx + wy * wz)
     q20 = c * (-wy + wx * wz)
     q21 = c * (wx + wy * wz)
-    s00, s11, s22, s01, s12, s20 = s[0], s[1], s[2], s[3], s[4], s[5]
     # T = Q S
     t00 = q00 * s00 + q01 * s01 + q02 * s20
     t01 = q00 * s01 + q01 * s11 + q02 * s12
@@ -115,12 +115,58 @@ def hughes_winget_rotate(s, wx, wy, wz):
     t21 = q20 * s01 + q21 * s11 + q22 * s12
     t22 = q20 * s20 + q21 * s12 + q22 * s22
     # S' = T Q^T
-    s[0] = t00 * q00 + t01 * q01 + t02 * q02
-    s[1] = t10 * q10 + t11 * q11 + t12 * q12
-    s[2] = t20 * q20 + t21 * q21 + t22 * q22
-    s[3] = t00 * q10 + t01 * q11 + t02 * q12
-    s[4] = t10 * q20 + t11 * q21 + t12 * q22
-    s[5] = t20 * q00 + t21 * q01 + t22 * q02
+    return (t00 * q00 + t01 * q01 + t02 * q02,
+            t10 * q10 + t11 * q11 + t12 * q12,
+            t20 * q20 + t21 * q21 + t22 * q22,
+            t00 * q10 + t01 * q11 + t02 * q12,
+            t10 * q20 + t11 * q21 + t12 * q22,
+            t20 * q00 + t21 * q01 + t22 * q02)
+
+
+@nb.njit(cache=True, inline="always")
+def hughes_winget_rotate(s, wx, wy, wz):
+    """Rotate the symmetric tensor s (6,) in place by Q = I + c (A + A^2), the Cayley transform
+    of the half spin increment A = skew with axial vector (wx, wy, wz)."""
+    s[0], s[1], s[2], s[3], s[4], s[5] = hughes_winget_rotated(s[0], s[1], s[2], s[3], s[4], s[5], wx, wy, wz)
+
+
+@nb.njit(cache=True, inline="always")
+def return_map(q_trial, eps_p, mu, table_eps, table_sig, row, n_rows, final_slope):
+    """(d_eps, sigma_y(eps_p)): the radial-return increment of ``radial_return_increment`` and
+    the yield stress at the start of the increment, in one walk of the table.
+
+    ``table_eps``/``table_sig`` are the 2-D (material, row) tables of the model and ``row`` the
+    material, so the element loop creates no array views. The yield stress at the end of the
+    increment is q_trial - 3 mu d_eps (the return-map equation), so callers need no second
+    table walk for the dissipation.
+    """
+    last = n_rows - 1
+    if eps_p >= table_eps[row, last]:
+        j = last
+        h = final_slope
+        sy = table_sig[row, last] + final_slope * (eps_p - table_eps[row, last])
+    else:
+        j = 0
+        while j < last - 1 and eps_p >= table_eps[row, j + 1]:
+            j += 1
+        h = (table_sig[row, j + 1] - table_sig[row, j]) / (table_eps[row, j + 1] - table_eps[row, j])
+        sy = table_sig[row, j] + h * (eps_p - table_eps[row, j])
+    if q_trial <= sy:
+        return 0.0, sy
+    # first segment: sigma_y(eps_p + d) = sy + h d
+    d = (q_trial - sy) / (3.0 * mu + h)
+    while j < last and eps_p + d > table_eps[row, j + 1]:
+        j += 1
+        if j >= last:
+            h = final_slope
+            sig_j = table_sig[row, last]
+            eps_j = table_eps[row, last]
+        else:
+            h = (table_sig[row, j + 1] - table_sig[row, j]) / (table_eps[row, j + 1] - table_eps[row, j])
+            sig_j = table_sig[row, j]
+            eps_j = table_eps[row, j]
+        d = (q_trial - sig_j - h * (eps_p - eps_j)) / (3.0 * mu + h)
+    return d, sy
 
 
 @nb.njit(cache=True)

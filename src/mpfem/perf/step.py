@@ -30,7 +30,7 @@ TARGET_DT = 2.0e-8
 
 
 def compaction_model(max_particles: int | None = None, friction: float = CONTACT_FRICTION):
-    """(model, terms) of the default-packing closed-die scene (first ``max_particles`` only if given)."""
+    """(model, terms, info) of the default-packing closed-die scene (first ``max_particles`` only if given)."""
     from mpfem.contact.penalty import ParticleContact
     from mpfem.contact.walls import RigidWall, WallMotion
     from mpfem.material.base import J2
@@ -54,7 +54,9 @@ def compaction_model(max_particles: int | None = None, friction: float = CONTACT
             motion = WallMotion(velocity=n * PUNCH_SPEED) if moving else WallMotion()
             walls.append(RigidWall(f"w{'xyz'[axis]}{side}", p, n, motion))
     contact = ParticleContact(friction=friction)
-    return model, walls + [contact]
+    info = {"box_height": float(hi[2] - lo[2]),
+            "relative_density": packing.relative_density if packing.relative_density else None}
+    return model, walls + [contact], info
 
 
 def step_benchmark(steps: int = 200, threads: int = 1, max_particles: int | None = None, warmup: int = 20) -> dict:
@@ -63,7 +65,7 @@ def step_benchmark(steps: int = 200, threads: int = 1, max_particles: int | None
 
     from mpfem.solver.simulation import Simulation
 
-    model, terms = compaction_model(max_particles)
+    model, terms, info = compaction_model(max_particles)
     timers: dict[str, float] = {}
     cpu_timers: dict[str, float] = {}
 
@@ -129,5 +131,7 @@ def step_benchmark(steps: int = 200, threads: int = 1, max_particles: int | None
         "cpu_contact_over_elements": (cpu_parts["contact"] / cpu_parts["elements"]
                                       if cpu_parts["elements"] > 0 else None),
         "dt": result.summary["dt"],
+        "punch_speed": PUNCH_SPEED,
+        **info,
         "loadavg": list(os.getloadavg()),
     }

@@ -33,6 +33,9 @@ TARGET_BYTES_PER_ELEMENT = 2000.0
 #: Thesis-sized model (110 k tets) and its wall-time budget (s) on 2 cores.
 THESIS_TETS = 110_000
 THESIS_BUDGET_S = 15 * 60.0
+#: Final relative density of the thesis-sized closed-die run. The projection assumes the
+#: benchmark scene's increment and punch speed (``perf.step``) and its cost per element-step.
+THESIS_DENSITY = 0.85
 
 SECTIONS = ("elements", "contact", "step", "scaling", "compile", "overhead", "calculix")
 
@@ -269,8 +272,13 @@ def summarise(results: dict, notes: dict) -> dict:
         st2 = _get(results, "step", "2")
         best = st2 or st
         ns_elem_step = 1e9 * best["step_ms"] / 1e3 / best["elements"]
-        s["thesis_model_step_s_projected"] = ns_elem_step * 1e-9 * THESIS_TETS
-        s["thesis_model_step_budget"] = THESIS_BUDGET_S / s["thesis_model_step_s_projected"]
+        step_s = ns_elem_step * 1e-9 * THESIS_TETS
+        s["thesis_model_step_s_projected"] = step_s
+        rd0 = best.get("relative_density") or 0.45
+        travel = (1.0 - rd0 / THESIS_DENSITY) * best["box_height"]
+        steps_needed = travel / (best["punch_speed"] * best["dt"])
+        s["thesis_model_steps_needed"] = steps_needed
+        s["thesis_model_run_s_projected"] = steps_needed * step_s
         if s["contact_ns_per_node_step"] is None:
             s["contact_ns_per_node_step"] = st["cpu_contact_ns_per_node_step"]
             notes.setdefault("contact", "from the whole-step benchmark (bench_contact.py not run)")
@@ -306,7 +314,7 @@ def summarise(results: dict, notes: dict) -> dict:
         _target_line("ccx / mpfem time per element-increment", s["calculix_over_mpfem_time_ratio"], TARGET_CCX_RATIO, lower_is_better=False),
         _target_line("unused-feature overhead", s["unused_feature_overhead"], TARGET_OVERHEAD),
         _target_line("bytes per element (peak RSS / elements, largest size)", s["bytes_per_element"], TARGET_BYTES_PER_ELEMENT),
-        _target_line("thesis model: steps affordable in 15 min", s.get("thesis_model_step_budget"), 1.0, lower_is_better=False),
+        _target_line("thesis model (110 k tets) to density 0.85, projected s", s.get("thesis_model_run_s_projected"), THESIS_BUDGET_S),
     ]
     s["targets"] = lines
     s["notes"] = notes
