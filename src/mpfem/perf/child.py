@@ -5,7 +5,7 @@ numba cache). ``python -m mpfem.perf.child scaling N STEPS THREADS`` or
 Scaling scene: the element-benchmark box (J2 tet4-anp) of N tets squeezed by two rigid walls
 (top moving down, bottom fixed), run through ``Simulation`` (so walls and bookkeeping are in),
 ``STEPS`` timed steps after a short warm-up. Peak RSS is ``ru_maxrss`` of this process after the
-run; ``rss_before_model`` is the RSS after the kernels have been compiled (loaded from the
+run; time per step is the marginal time (``marginal_step_time``); ``rss_before_model`` is the RSS after the kernels have been compiled (loaded from the
 cache) on a tiny model, before the big model is built.
 """
 
@@ -42,6 +42,25 @@ def _box_scene(n_tets: int):
     return model, walls
 
 
+def marginal_step_time(run, steps: int, repeats: int = 3) -> tuple[float, float]:
+    """(wall s, CPU s) per step of ``run(n)`` as the difference of runs of 3 steps and
+    3 + ``steps`` steps (medians over ``repeats``), so that binding the terms, allocating the
+    state and the run summary cancel."""
+    import statistics
+
+    walls, cpus = [], []
+    for _ in range(repeats):
+        t = []
+        for n in (3, 3 + steps):
+            t0 = time.perf_counter()
+            c0 = time.process_time()
+            run(n)
+            t.append((time.perf_counter() - t0, time.process_time() - c0))
+        walls.append((t[1][0] - t[0][0]) / steps)
+        cpus.append((t[1][1] - t[0][1]) / steps)
+    return statistics.median(walls), statistics.median(cpus)
+
+
 def scaling(n_tets: int, steps: int, threads: int) -> dict:
     import numba
 
@@ -55,15 +74,7 @@ def scaling(n_tets: int, steps: int, threads: int) -> dict:
     model, walls = _box_scene(n_tets)
     build_s = time.perf_counter() - t0
     Simulation(model, walls, duration=1.0, max_steps=3, history_every=1000).run()
-    samples = []
-    for _ in range(3):
-        sim = Simulation(model, walls, duration=1.0, max_steps=steps, history_every=1000)
-        t0 = time.perf_counter()
-        c0 = time.process_time()
-        res = sim.run()
-        samples.append(((time.perf_counter() - t0) / res.summary["steps"], (time.process_time() - c0) / res.summary["steps"]))
-    samples.sort()
-    wall, cpu = samples[len(samples) // 2]
+    wall, cpu = marginal_step_time(lambda n: Simulation(model, walls, duration=1.0, max_steps=n).run(), steps)
     peak = _peak_rss()
     return {"elements": model.n_elements, "nodes": model.n_nodes, "steps": steps, "threads": threads,
             "build_s": build_s, "step_s": wall, "cpu_step_s": cpu,

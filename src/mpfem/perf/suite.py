@@ -140,12 +140,12 @@ def section_compile(size, quick):
 
 def section_overhead(size, quick):
     """Elastic box, no contact, no walls: ``Simulation`` step against the bare kernel loop,
-    CPU time, one thread; and the state memory of elastic against J2 parts."""
-    import statistics
-
+    marginal CPU time per step (set-up and summary cancel), one thread; and the state memory
+    of elastic against J2 parts (elastic parts carry the 72-byte inverse reference edge matrix
+    of the neo-Hookean update instead of the 64-byte J2 state)."""
     import numba
-    import numpy as np
 
+    from mpfem.perf.child import marginal_step_time
     from mpfem.perf.elements import bare_steps, build_box_model
     from mpfem.solver.model import new_state
     from mpfem.solver.simulation import Simulation
@@ -158,23 +158,19 @@ def section_overhead(size, quick):
     model.initial_velocity[:] *= 0.1
     previous = numba.get_num_threads()
     numba.set_num_threads(1)
+
+    def bare_run(k):
+        st = new_state(model)
+        st.dt = dt
+        InternalForce().apply(model, st)
+        bare_steps(model, st, dt, k)
+
     try:
-        bare, sim_t = [], []
         Simulation(model, (), duration=1.0, dt=dt, max_steps=3).run()
-        for _ in range(reps):
-            st = new_state(model)
-            st.dt = dt
-            InternalForce().apply(model, st)
-            c0 = time.process_time()
-            bare_steps(model, st, dt, steps)
-            bare.append(time.process_time() - c0)
-            sim = Simulation(model, (), duration=1.0, dt=dt, max_steps=steps)
-            c0 = time.process_time()
-            sim.run()
-            sim_t.append(time.process_time() - c0)
+        _, b = marginal_step_time(bare_run, steps, reps)
+        _, s = marginal_step_time(lambda k: Simulation(model, (), duration=1.0, dt=dt, max_steps=k).run(), steps, reps)
     finally:
         numba.set_num_threads(previous)
-    b, s = statistics.median(bare), statistics.median(sim_t)
 
     def state_bytes(kind):
         m, _ = build_box_model(kind, min(n, 20000))
@@ -186,7 +182,7 @@ def section_overhead(size, quick):
         return sum(a.nbytes for a in arrays) / m.n_elements
 
     return {"elements": model.n_elements, "steps": steps, "repeats": reps,
-            "bare_cpu_s": b, "simulation_cpu_s": s, "unused_feature_overhead": s / b - 1.0,
+            "bare_cpu_s_per_step": b, "simulation_cpu_s_per_step": s, "unused_feature_overhead": s / b - 1.0,
             "elastic_state_bytes_per_element": state_bytes("elastic_tet4_anp"),
             "j2_state_bytes_per_element": state_bytes("j2_tet4_anp"),
             "elastic_plastic_state": "none (statevars is None for elastic groups)",
