@@ -123,6 +123,10 @@ class RigidWall:
     def stable_dt(self, model) -> float:
         return model.penalty_stable_increment(self.nodes, self.k)
 
+    def penalty_springs(self, model) -> tuple[np.ndarray, np.ndarray]:
+        """(nodes, k): the spring each node may carry, which the solver sums over all terms."""
+        return self.nodes, self.k
+
     def position(self, t: float) -> np.ndarray:
         return self.point0 + self.motion.displacement(t)
 
@@ -205,6 +209,10 @@ class CylinderWall:
     def stable_dt(self, model) -> float:
         return model.penalty_stable_increment(self.nodes, self.k)
 
+    def penalty_springs(self, model) -> tuple[np.ndarray, np.ndarray]:
+        """(nodes, k): the spring each node may carry, which the solver sums over all terms."""
+        return self.nodes, self.k
+
     def radius(self, t: float) -> float:
         return self.radius0 + float(self.motion.displacement(t)[0])
 
@@ -264,6 +272,10 @@ class SymmetryPlane:
 
     def stable_dt(self, model) -> float:
         return model.penalty_stable_increment(self.nodes, self.k)
+
+    def penalty_springs(self, model) -> tuple[np.ndarray, np.ndarray]:
+        """(nodes, k): the spring each node may carry, which the solver sums over all terms."""
+        return self.nodes, self.k
 
     def apply(self, model, state) -> None:
         p, n = self.point, self.normal

@@ -39,6 +39,10 @@ ENERGY_CHECK_EVERY = 25
 KE_IE_WARNING = 0.05
 ENERGY_ERROR_WARNING = 0.01
 ADDED_MASS_WARNING = 0.10
+#: Models with fewer elements than this run on one thread unless ``threads`` is given: a
+#: parallel kernel launch costs 5-200 us (more on a busy machine), more than the whole
+#: element pass of a small model.
+SERIAL_BELOW_ELEMENTS = 20_000
 #: Relative tolerance on reaching the end time.
 TIME_TOLERANCE = 1e-12
 #: Energies below this fraction of the largest energy are treated as zero in ratios.
@@ -120,8 +124,9 @@ class Simulation:
         import numba
 
         previous_threads = numba.get_num_threads()
-        if self.threads:
-            numba.set_num_threads(min(int(self.threads), numba.config.NUMBA_NUM_THREADS))
+        threads = self.threads or (1 if self.model.n_elements < SERIAL_BELOW_ELEMENTS else None)
+        if threads:
+            numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
         try:
             if self._loop is None:
                 self._start()
@@ -169,7 +174,7 @@ class Simulation:
         t0 = _time.perf_counter()
         for term in terms:
             term.bind(model)
-        dt_terms = min((term.stable_dt(model) for term in terms), default=math.inf)
+        dt_terms = penalty_increment(model, terms)
         state = new_state(model)
         self._loop = _LoopState(state=state, hist=_History(model, terms), dt_terms=dt_terms)
         self._forces(state)
@@ -348,6 +353,28 @@ class Simulation:
         path = self.out_dir / f"{self.name}.h5"
         write_history(path, history, summary)
         return {"history": path}
+
+
+def penalty_increment(model: Model, terms) -> float:
+    """Stable increment (s) that the terms' penalty springs allow.
+
+    Terms with ``penalty_springs(model) -> (nodes, k)`` have their springs summed per node
+    first, so a node that touches two walls (an edge of the cell) or a wall and a particle is
+    bounded by omega^2 = (2 / dt_a)^2 + sum k / m_a; terms without it give their own
+    ``stable_dt``.
+    """
+    k_row = np.zeros(model.n_nodes)
+    bounds = [math.inf]
+    for term in terms:
+        springs = getattr(term, "penalty_springs", None)
+        if springs is None:
+            bounds.append(term.stable_dt(model))
+            continue
+        nodes, k = springs(model)
+        np.add.at(k_row, nodes, k)
+    nodes = np.flatnonzero(k_row)
+    bounds.append(model.penalty_stable_increment(nodes, k_row[nodes]))
+    return min(bounds)
 
 
 def _min_quality(model: Model, state: State) -> float:

@@ -5,6 +5,8 @@ A term has::
     name: str
     bind(model)                   allocate its buffers once, before the first step
     stable_dt(model) -> float     the largest increment this term alone allows (math.inf: none)
+    penalty_springs(model)        optional: (nodes, k) of its penalty springs (N/mm, with any
+                                  Gershgorin factor); the solver sums them over the terms per node
     apply(model, state)           add its nodal forces (N) to state.force at state.x, state.t;
                                   state.v holds v(t - dt/2) and state.dt the increment just made
     energies() -> dict            cumulative energies (mJ) it contributes, keys among
