@@ -1,15 +1,16 @@
 """Cost of particle-particle contact on a 27-sphere packing squeezed to contact.
 
 A 3 x 3 x 3 simple-cubic lattice of MCC granules (R = 0.45 mm) placed ``--overlap`` mm into
-each other (and into six frictionless rigid walls), the walls moving inwards, so that all 54
-inter-particle contacts are closed and loaded. The run is timed per phase: element update
+each other and into six frictionless rigid walls, with an affine squeeze: each granule starts
+with velocity -rate * (its centre), the walls move inwards at the matching speed, so that the
+54 inter-particle contacts stay closed and loaded while the run is timed. The run is timed per phase: element update
 (``InternalForce.apply``: stresses, forces, gather), particle contact (broad phase + narrow
 phase + scatter) and the rest (walls, kick-drift, history). Reported: ns per contact (slave)
 node per step for the contact, its split into broad-phase rebuilds and narrow phase, and the
 share of the step time spent in contact.
 
     python benchmarks/bench_contact.py [--size 0.09] [--steps 2000] [--friction 0.2] [--threads 1]
-                                       [--overlap 0.01] [--json]
+                                       [--rate 2000] [--overlap 0.005] [--json]
 
 Target (issue 3): contact costs no more than the element update on the same scene.
 """
@@ -23,7 +24,7 @@ import time
 import numpy as np
 
 
-def build(size: float, friction: float, squeeze_speed: float, overlap: float = 0.01):
+def build(size: float, friction: float, rate: float, overlap: float = 0.005):
     from mpfem.contact.penalty import ParticleContact
     from mpfem.contact.walls import RigidWall, WallMotion
     from mpfem.material.base import Elastic
@@ -38,7 +39,7 @@ def build(size: float, friction: float, squeeze_speed: float, overlap: float = 0
         for j in range(3):
             for k in range(3):
                 c = (2.0 * R - overlap) * (np.array([i, j, k]) - 1.0)
-                parts.append(PartInput(f"p{i}{j}{k}", ball.translated(c), mat, "tet4-anp"))
+                parts.append(PartInput(f"p{i}{j}{k}", ball.translated(c), mat, "tet4-anp", velocity=tuple(-rate * c)))
     model = build_model(parts, mass_scaling={"target_dt": 2.0e-8})
     walls = []
     for axis in range(3):
@@ -47,7 +48,8 @@ def build(size: float, friction: float, squeeze_speed: float, overlap: float = 0
             n[axis] = -sign
             p = np.zeros(3)
             p[axis] = sign * (3.0 * R - 1.5 * overlap)
-            walls.append(RigidWall(f"w{axis}{'+' if sign > 0 else '-'}", p, n, WallMotion(velocity=n * squeeze_speed)))
+            speed = rate * abs(p[axis])
+            walls.append(RigidWall(f"w{axis}{'+' if sign > 0 else '-'}", p, n, WallMotion(velocity=n * speed)))
     contact = ParticleContact(friction=friction)
     return model, walls, contact
 
@@ -57,8 +59,8 @@ def main(argv=None):
     ap.add_argument("--size", type=float, default=0.09, help="sphere mesh size (mm)")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--friction", type=float, default=0.2)
-    ap.add_argument("--speed", type=float, default=500.0, help="wall speed (mm/s)")
-    ap.add_argument("--overlap", type=float, default=0.01, help="initial overlap of neighbours (mm)")
+    ap.add_argument("--rate", type=float, default=2000.0, help="squeeze rate (1/s): v = -rate x")
+    ap.add_argument("--overlap", type=float, default=0.005, help="initial overlap of neighbours (mm)")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -69,7 +71,7 @@ def main(argv=None):
 
     if args.threads:
         numba.set_num_threads(args.threads)
-    model, walls, contact = build(args.size, args.friction, args.speed, args.overlap)
+    model, walls, contact = build(args.size, args.friction, args.rate, args.overlap)
     timers = {"element": 0.0, "contact": 0.0, "broad": 0.0}
 
     def timed(fn, key):
