@@ -422,6 +422,8 @@ def _mesh_of(p: PartSpec):
         return box(lengths, div, s.get("origin", (0.0, 0.0, 0.0)))
     if p.geometry == "mesh":
         return read_mesh(p.source, f"{where}.mesh")
-    from mpfem.mesh import stl as stl_module  # the geometry pipeline
+    from mpfem.mesh.meshing import mesh_surface
+    from mpfem.mesh.stl import load_stl
 
-    return stl_module.mesh_stl(p.source, p.mesh_size)
+    surface, _report = load_stl(p.source)
+    return mesh_surface(surface.vertices, surface.faces, p.mesh_size, field=f"{where}.stl").mesh

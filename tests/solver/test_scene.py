@@ -96,3 +96,16 @@ def test_cli_bad_scene_exits_2_with_one_line(tmp_path):
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "material.m.E" in lines[0]
     assert "Traceback" not in out.stderr
+
+
+def test_stl_part_is_meshed_with_its_volume(tmp_path):
+    """An STL surface in a scene is repaired and meshed by gmsh: the tet volume matches the
+    closed surface's volume within 3 % (the remeshed boundary chords the surface)."""
+    import trimesh
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.4)
+    ball.export(tmp_path / "ball.stl")
+    d = copy.deepcopy(BASE)
+    d["part"][0] = {"name": "ball", "material": "mcc", "stl": "ball.stl", "mesh_size": 0.1}
+    model = mpfem.Scene.from_dict(d, base_dir=tmp_path).build_model()
+    assert model.volume0.sum() == pytest.approx(ball.volume, rel=0.03)
