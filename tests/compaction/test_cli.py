@@ -1,0 +1,72 @@
+"""`mpfem compact` and `mpfem campaign` on a tiny cell (one elastic-plastic cube)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mpfem.mesh.packing_io import write_packing
+
+from .test_compaction import cube_cell
+
+
+@pytest.fixture(scope="module")
+def cube_packing(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cube")
+    write_packing(cube_cell(divisions=2), folder)
+    return folder
+
+
+def test_compact_json_reports_the_documented_keys(cube_packing, tmp_path):
+    """`mpfem compact --json` prints the summary with the curve; the output folder holds the
+    history, the curve, the summary and the plots."""
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "mpfem", "compact", "--packing", str(cube_packing),
+                           "--to-strain", "0.02", "--duration", "2e-5", "--out", str(out), "--json"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    for key in ("relative_density_initial", "relative_density_final", "energy_balance_error", "max_ke_ie_ratio",
+                "elements", "nodes", "particles", "steps", "dt", "added_mass_fraction", "wall_s", "curve"):
+        assert key in s, key
+    assert s["particles"] == 1
+    # the cube fills its box: the density follows the axial strain exactly, rd = exp(E_a)
+    assert s["relative_density_final"] == pytest.approx(np.exp(0.02), rel=1e-6)
+    assert set(s["curve"][0]) == {"axial_strain", "relative_density", "axial_cauchy", "lateral_cauchy",
+                                  "axial_kirchhoff", "lateral_kirchhoff"}
+    for name in ("compact.h5", "curve.csv", "summary.json", "stress_density.png", "kirchhoff_path.png"):
+        assert (out / name).is_file(), name
+
+
+def test_compact_bad_path_exits_2_with_one_line(cube_packing):
+    proc = subprocess.run([sys.executable, "-m", "mpfem", "compact", "--packing", str(cube_packing),
+                           "--path", "sideways"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and "--path" in proc.stderr
+
+
+def test_campaign_on_a_dask_cluster_writes_the_equal_work_table_and_skips_finished_paths(cube_packing, tmp_path,
+                                                                                       capsys):
+    """Two paths on a dask LocalCluster (the same code path as a real cluster): both complete,
+    the equal complementary-work table has one row per (level, path) reached, and a rerun
+    skips both paths."""
+    from dask.distributed import LocalCluster
+
+    from mpfem.cli import main
+
+    out = tmp_path / "campaign"
+    argv = ["campaign", "--packing", str(cube_packing), "--paths", "closed-die,iso", "--to-strain", "0.2",
+            "--duration", "4e-5", "--levels", "0.5,1", "--out", str(out), "--json"]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        assert main(argv + ["--scheduler", cluster.scheduler_address]) == 0
+    rows = (out / "cwd_table.csv").read_text().strip().splitlines()
+    assert rows[0] == "cwd_level,test,cwd,density,T_ke,T_kh,sigma_e,sigma_h"
+    assert {r.split(",")[1] for r in rows[1:]} == {"Closed die", "Iso"}
+    capsys.readouterr()
+    assert main(argv) == 0  # local processes; nothing left to run
+    report = json.loads(capsys.readouterr().out)
+    assert [r["status"] for r in report["paths"]] == ["skipped", "skipped"]
+    for name in ("closed_die", "iso"):
+        assert json.loads((out / name / "summary.json").read_text())["status"] == "completed"
