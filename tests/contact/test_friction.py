@@ -91,3 +91,37 @@ def test_no_relative_motion_in_stick(pushed_block):
         drift.append(np.linalg.norm((now - then)[:2]))
     assert slid > 0.005
     assert max(drift) < 0.01 * slid
+
+
+def _single_pair_tangential(mu, tau_max, area, slide):
+    """One slave node 1e-3 mm below the centre of a unit facet (k = 1000 N/mm), sliding by
+    ``slide`` mm in x in one increment: returns the slave force and the dissipation."""
+    from mpfem.contact import _kernels as CK
+    from mpfem.contact.penalty import _edge_neighbours, _vertex_triangles
+
+    x = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.3, 0.3, -1e-3]])
+    v = np.zeros((4, 3))
+    v[3, 0] = slide  # with dt = 1: dx = slide
+    tris = np.array([[0, 1, 2]], dtype=np.int64)
+    vt_ptr, vt_tri = _vertex_triangles(tris, 3)
+    s = 1
+    ft, ft_part = np.zeros((s, 3)), np.zeros(s, dtype=np.int64)
+    p_tri = np.full(s, -1)
+    p_w, p_f, p_g, p_e, p_d = np.zeros((s, 3)), np.zeros((s, 3)), np.zeros(s), np.zeros(s), np.zeros(s)
+    CK.pairs_coulomb(np.array([3]), x, v, 1.0, tris, _edge_neighbours(tris), tris, vt_ptr, vt_tri,
+                     np.zeros(1, dtype=np.int64), np.array([0, 1]), np.array([0]), np.array([1000.0]),
+                     np.array([1000.0]), mu, tau_max, np.array([area]), ft, ft_part, p_tri, p_w, p_f, p_g, p_e,
+                     p_d)
+    return p_f[0], p_d[0]
+
+
+def test_stick_slip_and_shear_cap_of_one_pair():
+    """One pair, normal force 1 N: a small slide sticks (f_t = -k du, no dissipation), a large
+    one slips at mu f_n with dissipation mu f_n (|f_trial| - mu f_n) / k, and tau_max caps the
+    shear force at tau_max A_s when that is below mu f_n."""
+    f, d = _single_pair_tangential(0.2, 0.0, 0.01, 1e-4)  # trial 0.1 N < 0.2 N: stick
+    assert f[2] == pytest.approx(1.0) and f[0] == pytest.approx(-0.1) and d == 0.0
+    f, d = _single_pair_tangential(0.2, 0.0, 0.01, 1e-3)  # trial 1 N: slip at 0.2 N
+    assert f[0] == pytest.approx(-0.2) and d == pytest.approx(0.2 * (1.0 - 0.2) / 1000.0)
+    f, d = _single_pair_tangential(0.2, 5.0, 0.01, 1e-3)  # cap 5 MPa * 0.01 mm^2 = 0.05 N
+    assert f[0] == pytest.approx(-0.05) and d == pytest.approx(0.05 * (1.0 - 0.05) / 1000.0)

@@ -105,3 +105,15 @@ def test_pairs_restrict_contact():
 def test_bad_parameters_name_the_field(bad):
     with pytest.raises(InputError, match="contact."):
         ParticleContact(**bad)
+
+
+def test_a_single_part_pays_nothing():
+    """With one part there is nothing to touch: no slave nodes, no limit on dt, no force."""
+    base, _ = stacked_blocks(divisions=2)
+    model = build_model([PartInput("base", base, MCC, "tet4")])
+    c = ParticleContact(friction=0.2)
+    c.bind(model)
+    state = new_state(model)
+    c.apply(model, state)
+    assert c.slaves.size == 0 and c.stable_dt(model) == float("inf")
+    assert not state.force.any() and c.energies() == {"ALLCE": 0.0, "ALLFD": 0.0}
