@@ -32,8 +32,9 @@ References
 ----------
 ``"hertz"``     analytical, per run: one sphere between two platens -> Hertz with the
                 finite-sphere term (``mpfem.study.reference.platen_sphere_force``) at the
-                platen's final displacement; two spheres -> Hertz for two equal spheres
-                (``mpfem.contact.verify.hertz_force``) at the final approach of their centroids.
+                platen's final displacement; two spheres -> Hertz for two equal spheres with the
+                same finite-sphere term for each (``pair_sphere_force``) at the final approach
+                of their centroids.
                 The quantity must be a force (wall or contact); its magnitude is compared.
 ``"finest"``    the run with the most elements (then the most steps) is the reference; its own
                 ``error`` is None.
@@ -275,7 +276,7 @@ def hertz_reference(result, scene) -> float:
         approach = float(np.linalg.norm(walls[name]["displacement"][-1]))
         return float(platen_sphere_force(approach, radii[0], mat.E, mat.nu))
     if len(model.parts) == 2:
-        from mpfem.contact.verify import hertz_force
+        from mpfem.study.reference import pair_sphere_force
 
         c = []
         for part in model.parts:
@@ -284,7 +285,7 @@ def hertz_reference(result, scene) -> float:
             c.append((w @ model.X[sl], w @ result.state.x[sl]))
         d0 = np.linalg.norm(c[1][0] - c[0][0])
         d = np.linalg.norm(c[1][1] - c[0][1])
-        return float(hertz_force(d0 - d, radius=radii[0], E=mat.E, nu=mat.nu))
+        return float(pair_sphere_force(d0 - d, radii[0], mat.E, mat.nu))
     raise InputError("--reference hertz", f"needs one sphere or a pair, the scene has {len(model.parts)} parts")
 
 

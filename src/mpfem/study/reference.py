@@ -57,20 +57,45 @@ def platen_sphere_force(delta, radius: float, E: float, nu: float):
     """Force (N) on a sphere squeezed between two rigid platens, each moved by ``delta`` (mm)
     towards the centre: Hertz at each contact plus the finite-sphere compliance term of
     ``platen_centre_compliance`` (solves delta = delta_H(N) - c N on the rising branch)."""
-    from scipy.optimize import brentq
-
     c = platen_centre_compliance(radius, E, nu)
     Es = plane_strain_modulus(E, nu)
 
     def approach(N):
         return (9.0 * N * N / (16.0 * radius * Es * Es)) ** (1.0 / 3.0) - c * N
 
+    return _solve_force(delta, approach, lambda d: float(hertz_force(d, radius, E, nu)))
+
+
+def pair_sphere_force(delta, radius: float, E: float, nu: float):
+    """Force (N) between two equal spheres whose centres approach by ``delta`` (mm), each sphere
+    loaded alike at both poles (the pair contact and a wall behind it, as in the Hertz pair).
+
+    Hertz for the pair gives the approach of far-field points, delta_H = 2 delta_1 with delta_1
+    the sphere-on-rigid-plane approach (equal spheres: flat contact, the same pressure). Each
+    sphere's centre is only R from the contact and sees the far pole's load, so, as for the
+    platen (``platen_centre_compliance``), each centre-to-contact distance shortens by
+    delta_1 - c N: delta = delta_H(N) - 2 c N. Without the term, Hertz is 13 % softer at
+    a/R = 0.2 for MCC."""
+    c = platen_centre_compliance(radius, E, nu)
+    E_eff = plane_strain_modulus(E, nu) / 2.0
+    R_eff = radius / 2.0
+
+    def approach(N):
+        return (9.0 * N * N / (16.0 * R_eff * E_eff * E_eff)) ** (1.0 / 3.0) - 2.0 * c * N
+
+    return _solve_force(delta, approach, lambda d: float(hertz_force(d, radius, E, nu, rigid_partner=False)))
+
+
+def _solve_force(delta, approach, lower_bound):
+    """N(delta) on the rising branch of approach(N) = delta, bracketed from the Hertz force."""
+    from scipy.optimize import brentq
+
     out = []
     for d in np.atleast_1d(np.asarray(delta, dtype=np.float64)):
         if d <= 0:
             out.append(0.0)
             continue
-        lo = float(hertz_force(d, radius, E, nu))
+        lo = lower_bound(d)
         hi = 2.0 * lo
         while approach(hi) < d:
             hi *= 2.0
