@@ -243,11 +243,12 @@ def _contact_dt(model, contact) -> float:
 ROW_KEYS = ("mesh_size", "elements", "steps", "wall_s", "force_rel_error", "rms_rel_error")
 
 
-def hertz_pair_rows(sizes=DEFAULT_SIZES, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4-anp") -> list[dict]:
+def hertz_pair_rows(sizes=DEFAULT_SIZES, penalty_scale=DEFAULT_PENALTY_SCALE, element="tet4-anp",
+                    duration=DURATION) -> list[dict]:
     """One row per contact mesh size (mm): the ``mpfem verify hertz`` keys, plus the
     quasi-static indicator, the penetration and the energy balance of the run."""
     rows = []
     for h in sizes:
-        r = run_hertz_pair(h, penalty_scale=penalty_scale, element=element)
+        r = run_hertz_pair(h, penalty_scale=penalty_scale, element=element, duration=duration)
         rows.append({k: v for k, v in r.items() if k not in ("curve", "result")})
     return rows
