@@ -83,3 +83,24 @@ def test_resume_from_checkpoint_gives_the_same_bits(tmp_path):
     for key, values in whole.history["energy"].items():
         assert np.array_equal(again.history["energy"][key], values), key
     assert np.array_equal(again.history["walls"]["top"]["force"], whole.history["walls"]["top"]["force"])
+
+
+def test_field_output_for_paraview(tmp_path):
+    """Field output writes one VTU per output and a PVD series; the contact pressure under the
+    top wall integrates to the wall's reaction (the nodal forces are the reactions' parts)."""
+    import meshio
+
+    scene = copy.deepcopy(BASE)
+    scene["output"]["fields_every"] = 50
+    result = mpfem.run(scene, out_dir=tmp_path)
+    folder = tmp_path / "fields"
+    assert (folder / "fields.pvd").is_file()
+    files = sorted(folder.glob("*.vtu"))
+    assert len(files) >= 2
+    last = meshio.read(files[-1])
+    for key in ("von_mises", "equivalent_plastic_strain", "mean_stress", "part"):
+        assert key in last.cell_data
+    top = np.isclose(result.model.X[:, 2], 1.0)
+    total = last.point_data["contact_force"][top].sum()
+    reaction = np.linalg.norm(result.history["walls"]["top"]["force"][-1])
+    assert total == pytest.approx(reaction, rel=1e-6)

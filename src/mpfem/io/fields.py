@@ -1,7 +1,10 @@
 """Field output for ParaView: one VTU file per output (meshio) and a PVD collection.
 
-Point data: displacement (mm), velocity (mm/s). Cell data: part id, von Mises stress (MPa,
-Cauchy), mean stress (MPa), equivalent plastic strain (J2 parts; 0 elsewhere).
+Point data: displacement (mm), velocity (mm/s), contact force (N: the magnitude of the force
+walls and other particles exert on the node, f_total + f_internal) and contact pressure (MPa:
+that force over the node's tributary surface area in the reference configuration). Cell data:
+part id, von Mises stress (MPa, Cauchy), mean stress (MPa), equivalent plastic strain (J2 parts;
+0 elsewhere).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ class FieldWriter:
         self.folder.mkdir(parents=True, exist_ok=True)
         self.model = model
         self.entries: list[tuple[float, str]] = entries if entries is not None else []
+        self._node_area = None
 
     def cell_fields(self, state) -> dict[str, np.ndarray]:
         from mpfem.solver.stress import cauchy_stress, von_mises
@@ -36,14 +40,26 @@ class FieldWriter:
 
         model = self.model
         cells = self.cell_fields(state)
+        contact = np.linalg.norm(state.force + state.fint, axis=1)
+        area = self.node_area()
+        pressure = np.divide(contact, area, out=np.zeros_like(contact), where=area > 0)
         mesh = meshio.Mesh(state.x, [("tetra", model.tets)],
-                           point_data={"displacement": state.x - model.X, "velocity": state.v},
+                           point_data={"displacement": state.x - model.X, "velocity": state.v,
+                                       "contact_force": contact, "contact_pressure": pressure},
                            cell_data={k: [v] for k, v in cells.items()})
         name = f"fields_{len(self.entries):05d}.vtu"
         meshio.write(self.folder / name, mesh)
         self.entries.append((state.t, name))
         self._write_pvd()
         return self.folder / name
+
+    def node_area(self) -> np.ndarray:
+        """Tributary surface area of every node (a third of its triangles' areas), mm^2."""
+        if self._node_area is None:
+            X, tris = self.model.X, self.model.surface_triangles
+            area = 0.5 * np.linalg.norm(np.cross(X[tris[:, 1]] - X[tris[:, 0]], X[tris[:, 2]] - X[tris[:, 0]]), axis=1)
+            self._node_area = np.bincount(tris.ravel(), weights=np.repeat(area / 3.0, 3), minlength=self.model.n_nodes)
+        return self._node_area
 
     def _write_pvd(self) -> None:
         rows = "\n".join(f'    <DataSet timestep="{t:.9e}" part="0" file="{f}"/>' for t, f in self.entries)
