@@ -1,6 +1,5 @@
 """Small two-part set-ups shared by the contact tests (coarse meshes: seconds, not minutes)."""
 
-
 from mpfem.material.base import Elastic
 from mpfem.mesh.primitives import box
 from mpfem.solver.model import PartInput, build_model
