@@ -1,11 +1,13 @@
 """Benchmarks that need a fresh process: peak memory (scaling) and compile time (cold/warm
 numba cache). ``python -m mpfem.perf.child scaling N STEPS THREADS`` or
-``python -m mpfem.perf.child compile``; each prints one JSON line.
+``python -m mpfem.perf.child compile`` or ``python -m mpfem.perf.child overhead SIZE quick|full``
+(the unused-feature overhead in a process whose environment the caller chose, e.g. with
+``OPENBLAS_NUM_THREADS=1``); each prints one JSON line.
 
 Scaling scene: the element-benchmark box (J2 tet4-anp) of N tets squeezed by two rigid walls
 (top moving down, bottom fixed), run through ``Simulation`` (so walls and bookkeeping are in),
 ``STEPS`` timed steps after a short warm-up. Peak RSS is ``ru_maxrss`` of this process after the
-run; time per step is the marginal time (``marginal_step_time``); ``rss_before_model`` is the RSS after the kernels have been compiled (loaded from the
+run; time per step is timed inside the run (``simulation_step_time``); ``rss_before_model`` is the RSS after the kernels have been compiled (loaded from the
 cache) on a tiny model, before the big model is built.
 """
 
@@ -42,22 +44,26 @@ def _box_scene(n_tets: int):
     return model, walls
 
 
-def marginal_step_time(run, steps: int, repeats: int = 3) -> tuple[float, float]:
-    """(wall s, CPU s) per step of ``run(n)`` as the difference of runs of 3 steps and
-    3 + ``steps`` steps (medians over ``repeats``), so that binding the terms, allocating the
-    state and the run summary cancel."""
+def simulation_step_time(make_simulation, steps: int, repeats: int = 3) -> tuple[float, float]:
+    """(wall s, CPU s) per step of a ``Simulation``, timed inside the run: ``make_simulation(
+    max_steps, history_every, progress)`` builds it, the progress callback stamps the clocks at
+    every history row (steps 0, k, 2k, 3k with k = ``steps``), and the per-step time is the
+    interval from step k to step 3k over 2k steps — binding the terms, the first force
+    evaluation and the run summary are outside it. Medians over ``repeats`` runs."""
     import statistics
 
     walls, cpus = [], []
     for _ in range(repeats):
-        t = []
-        for n in (3, 3 + steps):
-            t0 = time.perf_counter()
-            c0 = time.process_time()
-            run(n)
-            t.append((time.perf_counter() - t0, time.process_time() - c0))
-        walls.append((t[1][0] - t[0][0]) / steps)
-        cpus.append((t[1][1] - t[0][1]) / steps)
+        stamps = []
+
+        def progress(state, energies):
+            stamps.append((state.step, time.perf_counter(), time.process_time()))
+
+        make_simulation(3 * steps, steps, progress).run()
+        by_step = {st: (w, c) for st, w, c in stamps}
+        (w1, c1), (w3, c3) = by_step[steps], by_step[3 * steps]
+        walls.append((w3 - w1) / (2 * steps))
+        cpus.append((c3 - c1) / (2 * steps))
     return statistics.median(walls), statistics.median(cpus)
 
 
@@ -74,7 +80,9 @@ def scaling(n_tets: int, steps: int, threads: int) -> dict:
     model, walls = _box_scene(n_tets)
     build_s = time.perf_counter() - t0
     Simulation(model, walls, duration=1.0, max_steps=3, history_every=1000).run()
-    wall, cpu = marginal_step_time(lambda n: Simulation(model, walls, duration=1.0, max_steps=n).run(), steps)
+    wall, cpu = simulation_step_time(
+        lambda n, every, progress: Simulation(model, walls, duration=1.0, max_steps=n, history_every=every,
+                                              progress=progress), steps)
     peak = _peak_rss()
     return {"elements": model.n_elements, "nodes": model.n_nodes, "steps": steps, "threads": threads,
             "build_s": build_s, "step_s": wall, "cpu_step_s": cpu,
@@ -119,6 +127,10 @@ def main(argv=None) -> int:
         out = scaling(int(argv[1]), int(argv[2]), int(argv[3]))
     elif argv[0] == "compile":
         out = compile_run()
+    elif argv[0] == "overhead":
+        from mpfem.perf.suite import overhead_measurement
+
+        out = overhead_measurement(float(argv[1]), argv[2] == "quick")
     else:
         raise SystemExit(f"unknown benchmark {argv[0]!r}")
     print(json.dumps(out))

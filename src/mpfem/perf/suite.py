@@ -118,7 +118,7 @@ def _child(args, env=None, timeout=1800):
 
 def section_scaling(size, quick):
     sizes = [max(int(n * size), 100) for n in SCALING_TETS]
-    steps = 5 if quick else 20
+    steps = 10 if quick else 20
     rows = [_child(["scaling", n, steps, 1]) for n in sizes]
     import numpy as np
 
@@ -139,13 +139,31 @@ def section_compile(size, quick):
 
 
 def section_overhead(size, quick):
+    """``overhead_measurement`` here, and again in a child process with one OpenBLAS thread:
+    the solver's energy bookkeeping calls ``np.dot``, which with OpenBLAS's default thread
+    pool costs milliseconds per call on a loaded 2-core machine (measured: 2.4 ms against 4 us
+    for an 18 k-vector dot product)."""
+    out = overhead_measurement(size, quick)
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    try:
+        one = _child(["overhead", size, "quick" if quick else "full"], env=env)
+        out["unused_feature_overhead_blas_1_thread"] = one["unused_feature_overhead"]
+    except RuntimeError as exc:
+        out["unused_feature_overhead_blas_1_thread"] = None
+        out["blas_1_thread_error"] = str(exc)
+    return out
+
+
+def overhead_measurement(size, quick):
     """Elastic box, no contact, no walls: ``Simulation`` step against the bare kernel loop,
-    marginal CPU time per step (set-up and summary cancel), one thread; and the state memory
+    CPU time per step inside the run (set-up and summary excluded), one thread; and the state memory
     of elastic against J2 parts (elastic parts carry the 72-byte inverse reference edge matrix
     of the neo-Hookean update instead of the 64-byte J2 state)."""
     import numba
 
-    from mpfem.perf.child import marginal_step_time
+    import statistics
+
+    from mpfem.perf.child import simulation_step_time
     from mpfem.perf.elements import bare_steps, build_box_model
     from mpfem.solver.model import new_state
     from mpfem.solver.simulation import Simulation
@@ -159,16 +177,20 @@ def section_overhead(size, quick):
     previous = numba.get_num_threads()
     numba.set_num_threads(1)
 
-    def bare_run(k):
+    try:
+        Simulation(model, (), duration=1.0, dt=dt, max_steps=3).run()
         st = new_state(model)
         st.dt = dt
         InternalForce().apply(model, st)
-        bare_steps(model, st, dt, k)
-
-    try:
-        Simulation(model, (), duration=1.0, dt=dt, max_steps=3).run()
-        _, b = marginal_step_time(bare_run, steps, reps)
-        _, s = marginal_step_time(lambda k: Simulation(model, (), duration=1.0, dt=dt, max_steps=k).run(), steps, reps)
+        bare_cpu = []
+        for _ in range(reps):
+            c0 = time.process_time()
+            bare_steps(model, st, dt, steps)
+            bare_cpu.append((time.process_time() - c0) / steps)
+        b = statistics.median(bare_cpu)
+        _, s = simulation_step_time(
+            lambda k, every, progress: Simulation(model, (), duration=1.0, dt=dt, max_steps=k, history_every=every,
+                                                  progress=progress), steps, reps)
     finally:
         numba.set_num_threads(previous)
 
@@ -292,6 +314,7 @@ def summarise(results: dict, notes: dict) -> dict:
     ov = results.get("overhead")
     if ov:
         s["unused_feature_overhead"] = ov["unused_feature_overhead"]
+        s["unused_feature_overhead_blas_1_thread"] = ov.get("unused_feature_overhead_blas_1_thread")
         s["elastic_state_bytes_per_element"] = ov["elastic_state_bytes_per_element"]
         s["j2_state_bytes_per_element"] = ov["j2_state_bytes_per_element"]
     cx = results.get("calculix")
