@@ -15,9 +15,6 @@ KNOWN_GAPS = {
     "initial_overlap": "the solver does not check initial overlaps before the first step: a block sunk "
                        "0.05 mm into its base completes with an 8 % energy balance error (needs "
                        "ParticleContact.initial_overlaps in Simulation._start and an InputError/option)",
-    "high_speed_impact": "at 0.5 c_d the wall advances ~1/3 of a surface element per increment with "
-                         "dt_safety 0.9 and the run completes with a 4 % energy balance error (needs a "
-                         "wall-speed bound in RigidWall.stable_dt)",
 }
 
 

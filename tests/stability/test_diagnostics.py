@@ -69,14 +69,15 @@ def test_soft_contact_reports_its_penetration():
 
 
 def test_quasi_static_and_energy_warnings():
-    """A wall hitting at 0.5 c_d is dynamic (ALLKE/ALLIE > 5 %); at the default dt_safety the
-    same impact loses 4 % of the energy balance: both are warned about."""
-    remedied = mpfem.run(S.impact_scene(S.IMPACT_DT_SAFETY)).summary
-    assert any(w.startswith("ALLKE/ALLIE") for w in remedied["warnings"])
-    assert remedied["energy_balance_error"] < 0.01
-    default = mpfem.run(S.impact_scene()).summary
-    assert default["energy_balance_error"] > 0.01
-    assert any(w.startswith("energy balance error") for w in default["warnings"])
+    """A wall hitting at 0.8 c_d is dynamic (ALLKE/ALLIE > 5 %) and still within 1 % of the
+    energy balance; a block that starts 0.05 mm inside its base (no overlap check yet) loses 8 %
+    of it: both are warned about."""
+    impact = mpfem.run(S.impact_scene()).summary
+    assert any(w.startswith("ALLKE/ALLIE") for w in impact["warnings"])
+    assert impact["energy_balance_error"] < 0.01
+    overlap = mpfem.run(S.overlap_scene()).summary
+    assert overlap["energy_balance_error"] > 0.01
+    assert any(w.startswith("energy balance error") for w in overlap["warnings"])
 
 
 def test_strict_run_turns_warnings_into_exit_status_4(tmp_path, capsys):
@@ -99,16 +100,16 @@ def test_verify_stability_json_rows(capsys):
 
 # -- gaps: what the summary does not say yet (the change each needs is in the reason) -------------
 @pytest.mark.xfail(strict=True, reason="the summary names the controlling element even when a wall's penalty "
-                   "spring sets the increment (80x smaller here); it needs the controlling term "
+                   "spring sets the increment (115x smaller here); it needs the controlling term "
                    "(Simulation._summary: report min over terms of stable_dt with the term's name)")
 def test_summary_names_the_penalty_that_controls_the_increment():
-    s = mpfem.run(S.wall_penalty_scene(S.STIFF_FACTOR)).summary
+    s = mpfem.run(S.wall_penalty_scene(S.STIFF_FACTOR, duration=1.0e-5)).summary
     ctrl = s["controlling_element"]
     assert "controlling_term" in s or 0.9 * ctrl["dt_element"] == pytest.approx(s["dt"], rel=0.05)
 
 
 @pytest.mark.xfail(strict=True, reason="mass scaling to a target dt sees the elements only: the walls' penalty "
-                   "springs keep the increment 13 % below the target on the sliver mesh (47 % on the coarse "
+                   "springs keep the increment 16 % below the target on the sliver mesh (47 % on the coarse "
                    "Hertz sphere) with no warning (model.build_model / Simulation._summary)")
 def test_mass_scaling_reaches_its_target_or_says_why():
     s = S.run_case("sliver_mass_scaled").result.summary

@@ -138,12 +138,12 @@ def isochoric_plastic_scene() -> dict:
     return scene
 
 
-def wall_penalty_scene(factor: float) -> dict:
+def wall_penalty_scene(factor: float, duration: float = 2.0e-5) -> dict:
     """The MCC J2 cube with both walls at ``factor`` times the default wall penalty scale."""
     from mpfem.contact.walls import DEFAULT_WALL_PENALTY_SCALE
 
     k = factor * DEFAULT_WALL_PENALTY_SCALE
-    return _cube(MCC, divisions=4, strain=0.05, duration=2.0e-5, top={"penalty_scale": k},
+    return _cube(MCC, divisions=4, strain=0.05, duration=duration, top={"penalty_scale": k},
                  bottom={"penalty_scale": k})
 
 
@@ -185,7 +185,7 @@ def sliver_scene(target_dt: float | None = None) -> dict:
 def sliver_free_increment() -> float:
     """The stable increment (s, with the default safety 0.9) of the same box and walls without
     the flat elements: the target that mass scaling restores. On this coarse box the walls'
-    penalty springs, not the elements, set it (2.5x below the element limit)."""
+    penalty springs, not the elements, set it (3.5x below the element limit)."""
     from mpfem.scene import Scene
 
     sim = Scene.from_dict(_cube(MCC, divisions=3)).simulation()
@@ -196,28 +196,32 @@ def sliver_free_increment() -> float:
 
 def large_dt_scene(dt_safety: float | None = None, forced_factor: float | None = None) -> dict:
     """The MCC cube with ``dt_safety`` above 1, or a forced increment ``forced_factor`` times the
-    stable limit."""
+    stable limit (elements and wall springs)."""
     from mpfem.scene import Scene
 
     scene = _cube(MCC, divisions=3, strain=0.02, duration=2.0e-5)
     if dt_safety is not None:
         scene["solver"]["dt_safety"] = dt_safety
     if forced_factor is not None:
-        model = Scene.from_dict(scene).build_model()
-        scene["solver"]["dt"] = forced_factor * float(model.element_stable_increments().min())
+        sim = Scene.from_dict(scene).simulation()
+        for term in sim.terms:
+            term.bind(sim.model)
+        scene["solver"]["dt"] = forced_factor * _stable_limit(sim)
     return scene
 
 
-#: Wall speed of the impact cases, as a fraction of the dilatational wave speed, and the
-#: increment safety factor that keeps the energy balance within 1 % at that speed (measured:
-#: 0.9 -> 4.1 %, 0.3 -> 0.20 %; at 0.8 c_d: 10 % and 0.24 %).
-IMPACT_SPEED_FRACTION = 0.5
+#: Wall speed of the impact cases, as a fraction of the dilatational wave speed, and a smaller
+#: increment safety factor for comparison. Measured energy balance errors (4 elements per edge,
+#: walls' springs summed per node in the increment): 0.57 % at 0.8 c_d with dt_safety 0.9,
+#: 0.16 % with 0.3; 0.6 % from 0.3 to 0.95 c_d. (Before the per-node spring sum the default
+#: gave 1.6 % at 0.3 c_d, 4.1 % at 0.5 c_d and 10 % at 0.8 c_d.)
+IMPACT_SPEED_FRACTION = 0.8
 IMPACT_DT_SAFETY = 0.3
 
 
 def impact_scene(dt_safety: float | None = None) -> dict:
     """The MCC J2 cube hit by the top wall at ``IMPACT_SPEED_FRACTION`` of the dilatational wave
-    speed (~640 m/s), for the time the wall needs to travel 30 % of the cube."""
+    speed (~1000 m/s), for the time the wall needs to travel 30 % of the cube."""
     c = _dilatational_speed(MCC["E"], MCC["nu"], MCC["density"])
     v = IMPACT_SPEED_FRACTION * c
     scene = _cube(MCC, divisions=4, duration=0.3 / v)
@@ -368,7 +372,7 @@ def _check_sliver_controls(result, sim) -> list[str]:
 
 #: The mass-scaled sliver case must restore at least this fraction of the target increment: the
 #: scaling sees the elements only, and the wall springs on the flat elements' surface nodes
-#: then see the scaled (smaller) element increments around them: 0.87 of the target here.
+#: then see the scaled (smaller) element increments around them: 0.84 of the target here.
 SLIVER_TARGET_FRACTION = 0.8
 
 
@@ -423,7 +427,7 @@ CASES: tuple[Case, ...] = (
     Case("isochoric_plastic_flow", "perfectly plastic J2 cube to 40 % strain, tet4-anp",
          isochoric_plastic_scene, checks=(_check_isochoric,)),
     Case("stiff_wall_penalty_x1e3", "walls at 1000x the default penalty scale",
-         lambda: wall_penalty_scene(STIFF_FACTOR)),
+         lambda: wall_penalty_scene(STIFF_FACTOR, duration=1.0e-5)),
     Case("soft_wall_penalty_x1e-2", "walls at 0.01x the default penalty scale: penetrates, reports it",
          lambda: wall_penalty_scene(SOFT_FACTOR), checks=(_check_penetration_reported,)),
     Case("stiff_contact_penalty_x1e3", "particle contact at 1000x the default penalty scale",
@@ -438,10 +442,9 @@ CASES: tuple[Case, ...] = (
          expect=("error",), error_pattern=r"dt_safety", error_by_step=25),
     Case("forced_dt_3x", "forced dt = 3x the stable limit", lambda: large_dt_scene(forced_factor=3.0),
          expect=("error",), error_pattern=r"stable limit", error_by_step=25),
-    Case("high_speed_impact", "wall hits a J2 cube at 0.5 c_d (~640 m/s), default dt_safety 0.9", impact_scene,
-         expect=("stable", "error"), error_pattern=r"element \d+ of part",
-         notes="needs a wall-speed bound on the increment (RigidWall.stable_dt), see docs/troubleshooting.md"),
-    Case("high_speed_impact_dt03", "the same impact with dt_safety 0.3 (the remedy)",
+    Case("high_speed_impact", "wall hits a J2 cube at 0.8 c_d (~1000 m/s), default dt_safety 0.9", impact_scene,
+         expect=("stable", "error"), error_pattern=r"element \d+ of part"),
+    Case("high_speed_impact_dt03", "the same impact with dt_safety 0.3",
          lambda: impact_scene(IMPACT_DT_SAFETY)),
     Case("closed_die_rd095", "J2 granule in a closed die, mu = 0.5, to relative density 0.95", die_scene,
          expect=("stable", "error"), error_pattern=r"element \d+ of part .*(increment|remesh)",
@@ -478,8 +481,14 @@ class CaseRun:
 
 
 def _stable_limit(sim) -> float:
-    """The stable increment of the reference configuration (s): elements and terms."""
-    dt_terms = min((t.stable_dt(sim.model) for t in sim.terms), default=math.inf)
+    """The stable increment of the reference configuration (s): elements and the terms'
+    penalty springs (summed per node where the solver does so)."""
+    try:
+        from mpfem.solver.simulation import penalty_increment
+    except ImportError:  # a solver without per-node spring sums
+        dt_terms = min((t.stable_dt(sim.model) for t in sim.terms), default=math.inf)
+    else:
+        dt_terms = penalty_increment(sim.model, sim.terms)
     return min(float(sim.model.element_stable_increments().min()), dt_terms)
 
 
