@@ -20,7 +20,15 @@ GEOMETRY_KEYS = ("sphere", "box", "stl", "mesh")
 _MATERIAL_KEYS = {"model", "E", "nu", "density", "hardening", "beyond_table"}
 _PART_KEYS = {"name", "material", "mesh_size", "velocity", "element", "mass_scaling", *GEOMETRY_KEYS}
 _WALL_KEYS = {"name", "point", "normal", "displacement", "velocity", "friction", "penalty_scale", "parts"}
-_SOLVER_KEYS = {"duration", "element", "dt_safety", "bulk_viscosity", "mass_scaling", "dt", "threads"}
+_SOLVER_KEYS = {"duration", "element", "dt_safety", "bulk_viscosity", "mass_scaling", "dt", "threads",
+                "initial_overlap"}
+#: solver.initial_overlap: refuse overlapping particles, warn and let the penalty push them
+#: apart, or shrink every part about its centroid until they are clear.
+INITIAL_OVERLAP = ("error", "warn", "shrink")
+#: Shrinking for initial overlaps: each round scales the parts by 1 - SHRINK_MARGIN * depth / R,
+#: R the smallest equivalent radius, at most SHRINK_ROUNDS rounds.
+SHRINK_MARGIN = 1.5
+SHRINK_ROUNDS = 20
 _OUTPUT_KEYS = {"dir", "history_every", "fields_every"}
 _CONTACT_KEYS = {"friction", "penalty_scale", "tau_max", "skin", "pairs"}
 _TOP_KEYS = {"material", "part", "wall", "solver", "output", "contact"}
@@ -59,6 +67,7 @@ class SolverSpec:
     mass_scaling: dict | None = None
     dt: float | None = None
     threads: int | None = None
+    initial_overlap: str = "error"
 
 
 @dataclass
@@ -135,15 +144,51 @@ class Scene:
     def build_meshes(self) -> list:
         return [_mesh_of(p) for p in self.parts]
 
-    def build_model(self):
+    def build_model(self, meshes=None):
         from mpfem.solver.model import PartInput, build_model
 
+        meshes = meshes if meshes is not None else self.build_meshes()
         inputs = [PartInput(name=p.name, mesh=mesh, material=self.materials[p.material],
                             element=p.element or self.solver.element, velocity=p.velocity,
                             mass_scaling=p.mass_scaling)
-                  for p, mesh in zip(self.parts, self.build_meshes())]
+                  for p, mesh in zip(self.parts, meshes)]
         return build_model(inputs, bulk_viscosity=self.solver.bulk_viscosity,
                            mass_scaling=self.solver.mass_scaling, dt_safety=self.solver.dt_safety)
+
+    def build_model_clear_of_overlaps(self) -> tuple:
+        """(model, notes): with solver.initial_overlap = "shrink", parts are shrunk about their
+        centroids until no surface node penetrates another part (the factor goes in the notes)."""
+        model = self.build_model()
+        if self.solver.initial_overlap != "shrink" or self.contact is None or len(self.parts) < 2:
+            return model, []
+        import numpy as np
+
+        from mpfem.mesh.core import TetMesh
+
+        meshes = self.build_meshes()
+        radius = min(float(np.cbrt(3.0 * m.volume() / (4.0 * np.pi))) for m in meshes)
+        factor = 1.0
+        for _ in range(SHRINK_ROUNDS):
+            depth = self._contact_term().initial_overlaps(model)["max_penetration"]
+            if depth <= 0.0:
+                return model, ([f"initial overlaps resolved by shrinking every part by {1 - factor:.2%} "
+                                "about its centroid"] if factor < 1.0 else [])
+            step = 1.0 - SHRINK_MARGIN * depth / radius
+            factor *= step
+            shrunk = []
+            for m in meshes:
+                c = m.points.mean(axis=0)
+                shrunk.append(TetMesh(c + factor * (m.points - c), m.tets))
+            model = self.build_model(shrunk)
+        raise InputError("solver.initial_overlap", f"parts still overlap after shrinking by {1 - factor:.1%}",
+                         "separate the particles in the input")
+
+    def _contact_term(self):
+        from mpfem.contact.penalty import ParticleContact
+
+        c = self.contact
+        kwargs = {k: getattr(c, k) for k in ("penalty_scale", "tau_max", "skin") if getattr(c, k) is not None}
+        return ParticleContact(friction=c.friction, pairs=c.pairs, **kwargs)
 
     def build_terms(self) -> list:
         from mpfem.contact.walls import DEFAULT_WALL_PENALTY_SCALE, RigidWall, WallMotion
@@ -164,22 +209,20 @@ class Scene:
             terms.append(RigidWall(w.name, w.point, w.normal, motion, friction=w.friction,
                                    penalty_scale=w.penalty_scale or DEFAULT_WALL_PENALTY_SCALE, parts=w.parts))
         if self.contact is not None and len(self.parts) > 1:
-            from mpfem.contact.penalty import ParticleContact
-
-            c = self.contact
-            kwargs = {k: getattr(c, k) for k in ("penalty_scale", "tau_max", "skin") if getattr(c, k) is not None}
-            terms.append(ParticleContact(friction=c.friction, pairs=c.pairs, **kwargs))
+            terms.append(self._contact_term())
         return terms
 
     def simulation(self, out_dir=None, progress=None, **overrides):
         from mpfem.solver.simulation import Simulation
 
-        model = self.build_model()
+        model, notes = self.build_model_clear_of_overlaps()
         out = Path(out_dir) if out_dir is not None else self.output.dir
         s = self.solver
+        overlap = "warn" if s.initial_overlap == "shrink" else s.initial_overlap
         return Simulation(model, self.build_terms(), duration=s.duration, dt_safety=s.dt_safety, dt=s.dt,
                           history_every=self.output.history_every, fields_every=self.output.fields_every,
-                          out_dir=out, threads=s.threads, progress=progress, **overrides)
+                          out_dir=out, threads=s.threads, progress=progress, initial_overlap=overlap,
+                          notes=notes, **overrides)
 
 
 # -- validation helpers ------------------------------------------------------------------------
@@ -362,9 +405,12 @@ def _solver(s):
     threads = s.get("threads")
     if threads is not None and (not isinstance(threads, int) or threads < 1):
         raise InputError("solver.threads", f"must be a positive integer, got {threads!r}")
+    overlap = s.get("initial_overlap", "error")
+    if overlap not in INITIAL_OVERLAP:
+        raise InputError("solver.initial_overlap", f"unknown option {overlap!r}", f"use one of {INITIAL_OVERLAP}")
     return SolverSpec(duration=duration, element=element, dt_safety=_number(s, "dt_safety", where, 0.9, positive=True),
                       bulk_viscosity=tuple(float(b) for b in bv), mass_scaling=ms,
-                      dt=_number(s, "dt", where, positive=True), threads=threads)
+                      dt=_number(s, "dt", where, positive=True), threads=threads, initial_overlap=overlap)
 
 
 def _output(o, base):

@@ -109,3 +109,30 @@ def test_stl_part_is_meshed_with_its_volume(tmp_path):
     d["part"][0] = {"name": "ball", "material": "mcc", "stl": "ball.stl", "mesh_size": 0.1}
     model = mpfem.Scene.from_dict(d, base_dir=tmp_path).build_model()
     assert model.volume0.sum() == pytest.approx(ball.volume, rel=0.03)
+
+
+def overlapping_spheres(option):
+    d = copy.deepcopy(BASE)
+    d["material"]["mcc"] = {"model": "elastic", "E": 1500.0, "nu": 0.35, "density": 1.48e-9}
+    d["part"] = [{"name": "a", "material": "mcc", "box": {"lengths": [1.0, 1.0, 1.0], "divisions": [2, 2, 2]}},
+                 {"name": "b", "material": "mcc",
+                  "box": {"lengths": [1.0, 1.0, 1.0], "origin": [0.0, 0.0, 0.98], "divisions": [2, 2, 2]}}]
+    d["wall"] = []
+    d["contact"] = {"friction": 0.0}
+    d["solver"]["initial_overlap"] = option
+    return d
+
+
+def test_initial_overlap_is_refused_before_the_first_step():
+    """Two blocks sunk 0.02 mm into each other: an InputError names the depth and the options,
+    instead of a contact force k g that would throw them apart."""
+    with pytest.raises(InputError, match=r"initial overlap.*0\.02.*shrink"):
+        mpfem.run(overlapping_spheres("error"))
+
+
+def test_initial_overlap_can_be_resolved_by_shrinking():
+    """With initial_overlap = 'shrink' the parts shrink about their centroids until clear; the
+    run reports the factor and starts without a contact force."""
+    result = mpfem.run(overlapping_spheres("shrink"))
+    assert any("shrinking every part" in w for w in result.summary["warnings"])
+    assert result.history["energy"]["ALLKE"].max() < 1e-12

@@ -170,24 +170,12 @@ class CompactionTest:
         scene = Scene.from_dict(self.scene_dict())
         model = scene.build_model()
         terms = self.walls() + scene.build_terms()
-        self._check_overlaps(model, terms)
         s = self.spec
         stop = self._stress_reached if s.to_stress is not None else None
         return Simulation(model, terms, duration=self.duration, dt_safety=scene.solver.dt_safety,
                           history_every=s.history_every, fields_every=s.fields_every, out_dir=self.out_dir,
                           threads=s.threads, progress=self._progress, stop=stop,
                           checkpoint_every=s.checkpoint_every, name="compact")
-
-    def _check_overlaps(self, model, terms) -> None:
-        for term in terms:
-            if hasattr(term, "initial_overlaps"):
-                term.bind(model)
-                report = term.initial_overlaps(model)
-                depth = report.get("max_penetration", 0.0) if isinstance(report, dict) else 0.0
-                if depth > 0:
-                    raise InputError("packing", f"particles overlap initially by up to {depth:.3g} mm "
-                                     f"({report.get('pairs', '?')} node-facet pairs)",
-                                     "regenerate the packing without overlaps or shrink the particles")
 
     def _axial_stress(self, state) -> float:
         a = self.spec.axial_axis

@@ -159,7 +159,13 @@ class ParticleContact:
     # -- Term protocol --------------------------------------------------------------------------
     def stable_dt(self, model) -> float:
         # a slave node's row of the penalty stiffness sums to <= 4 k_s (module docstring)
-        return model.penalty_stable_increment(self.slaves, 4.0 * self.k_node)
+        return model.penalty_stable_increment(*self.penalty_springs(model))
+
+    def penalty_springs(self, model) -> tuple[np.ndarray, np.ndarray]:
+        """(slave nodes, 4 k_s): the row-sum bound of the contact springs on each node, which the
+        solver adds to the walls' springs on the same node (a granule touching a wall and a
+        neighbour at once)."""
+        return self.slaves, 4.0 * self.k_node
 
     def apply(self, model, state) -> None:
         if self.slaves.size == 0:

@@ -103,6 +103,8 @@ class Model:
     hard_final: np.ndarray  # (M,)
     initial_velocity: np.ndarray  # (n, 3) mm/s
     bulk_viscosity: tuple[float, float]
+    #: the largest mass-scaling target increment of any part (s), or None
+    target_dt: float | None = None
     _surface: tuple | None = field(default=None, repr=False)
 
     @property
@@ -301,8 +303,11 @@ def build_model(parts: list[PartInput], bulk_viscosity=(0.06, 1.2), mass_scaling
         raise InputError("solver.bulk_viscosity", "coefficients must be non-negative", "Abaqus default: [0.06, 1.2]")
     dt_ref = reference_increments(X, tets, volume0, rho0, mat_K[elem_mat], mat_mu[elem_mat], b1)
     scale = np.ones(m)
+    targets = []
     for i, part in zip(order, model_parts):
         spec = parts[i].mass_scaling if parts[i].mass_scaling is not None else mass_scaling
+        if spec and "target_dt" in spec:
+            targets.append(float(spec["target_dt"]))
         sl = slice(part.elem_start, part.elem_stop)
         scale[sl] = _mass_scale(spec, dt_ref[sl], dt_safety, f"part.{part.name}.mass_scaling")
     elem_rho = rho0 * scale
@@ -322,7 +327,8 @@ def build_model(parts: list[PartInput], bulk_viscosity=(0.06, 1.2), mass_scaling
                  inv_mass=1.0 / mass, node_ptr=node_ptr, node_elems=node_elems, node_local=node_local,
                  node_volume0=node_volume0, node_K=np.ascontiguousarray(node_K), mat_K=mat_K, mat_mu=mat_mu,
                  hard_eps=hard_eps, hard_sig=hard_sig, hard_n=hard_n, hard_final=hard_final,
-                 initial_velocity=initial_velocity, bulk_viscosity=(b1, b2))
+                 initial_velocity=initial_velocity, bulk_viscosity=(b1, b2),
+                 target_dt=max(targets) if targets else None)
 
 
 def _mass_scale(spec, dt_e, safety, field_name) -> np.ndarray:

@@ -33,8 +33,15 @@ ENERGY_KEYS = ("ALLKE", "ALLIE", "ALLPD", "ALLVD", "ALLWK", "ALLCE", "ALLFD", "E
 #: An energy balance error above this fraction of the energy scale is an instability, not an
 #: inaccuracy: no stable explicit run gets anywhere near it.
 ENERGY_BLOWUP_FRACTION = 0.5
-#: Energy balance is checked at least this often (steps) for blow-up.
+#: Energy balance is checked at least this often (steps) for blow-up...
 ENERGY_CHECK_EVERY = 25
+#: ... from this step on: before, the energies are round-off sized and their ratio means nothing
+#: (an unstable increment still blows up within a few dozen steps, far above the threshold).
+ENERGY_CHECK_MIN_STEPS = 20
+#: What to do with particles that overlap before the first step.
+INITIAL_OVERLAP = ("error", "warn")
+#: The increment may fall this far below a mass-scaling target before the summary warns.
+TARGET_DT_SLACK = 0.95
 #: Summary warnings (the thresholds users of Abaqus/Explicit know).
 KE_IE_WARNING = 0.05
 ENERGY_ERROR_WARNING = 0.01
@@ -90,7 +97,8 @@ class Simulation:
     def __init__(self, model: Model, terms=(), duration: float = 1e-4, dt_safety: float = 0.9,
                  dt: float | None = None, history_every: int = 20, fields_every: int = 0,
                  out_dir: str | Path | None = None, threads: int | None = None, progress=None,
-                 max_steps: int | None = None, name: str = "run", stop=None, checkpoint_every: int = 0):
+                 max_steps: int | None = None, name: str = "run", stop=None, checkpoint_every: int = 0,
+                 initial_overlap: str = "error", notes=()):
         if not duration > 0:
             raise InputError("solver.duration", f"must be a positive time (s), got {duration}")
         if not dt_safety > 0:
@@ -99,6 +107,9 @@ class Simulation:
             raise InputError("solver.dt", f"a forced increment must be positive (s), got {dt}")
         if history_every < 1:
             raise InputError("output.history_every", "must be at least 1 step")
+        if initial_overlap not in INITIAL_OVERLAP:
+            raise InputError("solver.initial_overlap", f"unknown option {initial_overlap!r}",
+                             f"use one of {INITIAL_OVERLAP} (or 'shrink' in a scene)")
         if checkpoint_every and out_dir is None:
             raise InputError("checkpoint_every", "checkpoints need an output folder", "give out_dir")
         self.model = model
@@ -115,6 +126,9 @@ class Simulation:
         self.max_steps = max_steps
         self.name = name
         self.checkpoint_every = int(checkpoint_every)
+        self.initial_overlap = initial_overlap
+        #: remarks made while the run was set up (they open the summary's warnings)
+        self.notes = list(notes)
         self.internal = InternalForce()
         self._loop: _LoopState | None = None
         self._last_checkpoint = -1
@@ -174,11 +188,30 @@ class Simulation:
         t0 = _time.perf_counter()
         for term in terms:
             term.bind(model)
+        overlap_warnings = self._check_initial_overlaps()
         dt_terms = penalty_increment(model, terms)
         state = new_state(model)
-        self._loop = _LoopState(state=state, hist=_History(model, terms), dt_terms=dt_terms)
+        self._loop = _LoopState(state=state, hist=_History(model, terms), dt_terms=dt_terms,
+                                warnings=self.notes + overlap_warnings)
         self._forces(state)
         self._loop.wall_s = _time.perf_counter() - t0
+
+    def _check_initial_overlaps(self) -> list[str]:
+        """Particles that overlap in the reference configuration would start with a contact force
+        k g, possibly huge: refuse (or warn about) them before the first step."""
+        out = []
+        for term in self.terms:
+            report = term.initial_overlaps(self.model) if hasattr(term, "initial_overlaps") else None
+            if not report or report.get("max_penetration", 0.0) <= 0.0:
+                continue
+            text = (f"{report['pairs']} surface nodes of {term.name!r} penetrate other parts by up to "
+                    f"{report['max_penetration']:.3g} mm ({report.get('max_penetration_fraction', 0.0):.1%} of "
+                    "the local facet size) before the first step")
+            if self.initial_overlap == "error":
+                raise InputError("initial overlap", text, "separate the particles, or set "
+                                 "solver.initial_overlap = 'shrink' (shrink overlapping parts) or 'warn'")
+            out.append(text + "; the penalty pushes them apart at the first steps")
+        return out
 
     def _steps(self) -> Result:
         model, terms, L = self.model, self.terms, self._loop
@@ -261,7 +294,7 @@ class Simulation:
         hist.energy_scale = scale
         err = abs(energies["ETOTAL"] - e0)
         finite = all(math.isfinite(v) for v in energies.values())
-        if not finite or (scale > 0 and err > ENERGY_BLOWUP_FRACTION * scale and state.step > 0):
+        if not finite or (scale > 0 and err > ENERGY_BLOWUP_FRACTION * scale and state.step >= ENERGY_CHECK_MIN_STEPS):
             where = self._worst_node(state)
             self._raise(state, "energy blow-up", where,
                         f"energy balance error {err:.3g} mJ against an energy scale of {scale:.3g} mJ; "
@@ -337,6 +370,18 @@ class Simulation:
                 else:
                     summary[f"{term.name}.{key}"] = value
         summary.setdefault("max_penetration", 0.0)
+        dt_el0 = float(self.dt_safety * model.element_stable_increments().min())
+        dt_pen = float(self.dt_safety * self._loop.dt_terms)
+        limited = dt_pen < dt_el0
+        summary["increment_limited_by"] = (
+            "penalty springs of " + ", ".join(t.name for t in terms if hasattr(t, "penalty_springs"))
+            if limited else "elements")
+        summary["penalty_increment"] = dt_pen if math.isfinite(dt_pen) else None
+        target = model.target_dt
+        if target is not None and summary["dt"] is not None and summary["dt"] < TARGET_DT_SLACK * target:
+            cause = (f"the penalty springs of {summary['increment_limited_by'][19:]} allow only {dt_pen:.3g} s: "
+                     "lower their penalty_scale" if limited else "the elements deformed since the scaling")
+            warnings.append(f"mass scaling targets dt = {target:.3g} s but the run used {summary['dt']:.3g} s; {cause}")
         if ratio is not None and ratio > KE_IE_WARNING:
             warnings.append(f"ALLKE/ALLIE reaches {ratio:.3f} (> {KE_IE_WARNING}): the run is not quasi-static")
         if err > ENERGY_ERROR_WARNING:
