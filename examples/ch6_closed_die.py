@@ -1,0 +1,121 @@
+"""Thesis chapter 6: closed-die MPFEM of a packing of MCC granules.
+
+The embedded default packing (27 irregular granules, 18.8 k tets, relative density 0.45 in a
+2.7 x 2.7 x 2.8 mm box) is compacted in six rigid frictionless walls with zero lateral strain,
+the particles being the thesis's Table 6-2 MCC (E = 1300 MPa, nu = 0.35, rho = 1480 kg/m³,
+sigma_y = 40 MPa) with the hardening law ``THESIS_PARTICLE_HARDENING`` (the thesis's Fig. 6-1
+is not tabulated; this table starts at 40 MPa and hardens to 3.5x at eps_p = 1), Coulomb friction
+0.2 between particles (Table 6-2), mass scaling to 2e-7 s.
+
+Outputs (``mpfem-out/ch6_closed_die/``): the stress–density curve (``stress_density_ch6.png``
+and ``curve.csv``), the path in Kirchhoff stress space, the energies (``energies.png``), field
+output for ParaView (``fields/fields.pvd``: displacement, velocity, von Mises, mean stress,
+equivalent plastic strain, part id), ``compact.h5`` and ``summary.json``; the run summary is
+printed.
+
+Checks: the target relative density is reached (0.85, quick 0.55); energy balance error < 2 %;
+no inverted element (minimum quality > 0); the axial stress rises with density; lateral stress
+below axial; field files written; full mode also quasi-static (ALLKE/ALLIE < 5 % over the
+second half). Quick mode runs about 40 s on two busy cores, full mode about 5 minutes.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import Report, pyplot, run_main  # noqa: E402
+
+NAME = "ch6_closed_die"
+TARGET = {True: 0.55, False: 0.85}  # relative density
+FIELDS_EVERY = {True: 1000, False: 1000}  # steps
+TOL = {"density": 0.002, "energy": 0.02, "ke_ie": 0.05}
+SUMMARY_KEYS = ("status", "particles", "elements", "nodes", "steps", "dt", "dt_min", "added_mass_fraction",
+                "energy_balance_error", "max_ke_ie_ratio", "max_penetration", "min_element_quality",
+                "relative_density_initial", "relative_density_final", "axial_stress_final", "achieved_strain_ratio",
+                "wall_s")
+
+
+def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) -> dict:
+    from mpfem.compaction import CompactionSpec, CompactionTest
+    from mpfem.compaction.cell import THESIS_PARTICLE_HARDENING
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = TARGET[quick]
+    rep = Report(f"ch6 closed die, default packing ({'quick' if quick else 'full'}, to relative density {target})")
+    spec = CompactionSpec(path="closed-die", to_density=target, fields_every=FIELDS_EVERY[quick])
+    rep.info(f"particle: E = {spec.E} MPa, nu = {spec.nu}, rho = {spec.density} t/mm^3, friction {spec.friction}, "
+             f"hardening (eps_p, sigma_y MPa) {THESIS_PARTICLE_HARDENING}")
+    t0 = time.perf_counter()
+    res = CompactionTest(spec, out_dir=out_dir).run()
+    wall = time.perf_counter() - t0
+    s, m = res.summary, res.macro
+    rep.info("run summary:")
+    for k in SUMMARY_KEYS:
+        if k in s:
+            v = s[k]
+            rep.info(f"  {k:26s} {v:.4g}" if isinstance(v, float) else f"  {k:26s} {v}")
+    rep.info("  relative density   axial (MPa)   lateral (MPa)   T_h (MPa)   T_e (MPa)")
+    rd = m["relative_density"]
+    for level in np.linspace(rd[0], rd[-1], 7)[1:]:
+        i = min(int(np.searchsorted(rd, level)), rd.size - 1)
+        rep.info(f"  {rd[i]:16.3f}   {m['Sigma_a'][i]:11.2f}   {m['Sigma_r'][i]:13.2f}   {m['T_h'][i]:9.2f}   {m['T_e'][i]:9.2f}")
+
+    rd_err = abs(s["relative_density_final"] - target)
+    rep.check("density", s["status"] == "completed" and rd_err < TOL["density"],
+              f"final relative density {s['relative_density_final']:.4f} (target {target}, |error| < {TOL['density']})")
+    rep.check("energy", s["energy_balance_error"] < TOL["energy"],
+              f"energy balance error {100 * s['energy_balance_error']:.3f} % (< {100 * TOL['energy']:.0f} %)")
+    rep.check("elements", s["min_element_quality"] > 0.0, f"minimum element quality at the end {s['min_element_quality']:.3f} (> 0)")
+    half = rd > rd[0] + 0.5 * (rd[-1] - rd[0])
+    rising = bool(m["Sigma_a"][-1] > 0 and m["Sigma_a"][-1] > m["Sigma_a"][half][0])
+    lateral_ok = bool(np.all(m["Sigma_r"][half] < m["Sigma_a"][half]))
+    rep.check("curve", rising and lateral_ok,
+              f"axial stress {m['Sigma_a'][half][0]:.2f} -> {m['Sigma_a'][-1]:.2f} MPa over the second half, lateral "
+              f"below axial (final ratio {m['Sigma_r'][-1] / m['Sigma_a'][-1]:.3f})")
+    pvd = out_dir / "fields" / "fields.pvd"
+    vtus = sorted((out_dir / "fields").glob("*.vtu"))
+    rep.check("fields", pvd.is_file() and len(vtus) >= 2, f"{pvd} with {len(vtus)} VTU files")
+    if not quick:
+        rep.check("quasi_static", s["max_ke_ie_ratio"] < TOL["ke_ie"],
+                  f"ALLKE/ALLIE over the second half {100 * s['max_ke_ie_ratio']:.2f} % (< {100 * TOL['ke_ie']:.0f} %)")
+    else:
+        rep.info(f"ALLKE/ALLIE over the second half {100 * s['max_ke_ie_ratio']:.1f} % (not checked at low density: "
+                 "the internal energy of a loose packing is small while the particles rearrange)")
+
+    plt = pyplot()
+    fig, axs = plt.subplots(1, 2, figsize=(10, 4))
+    axs[0].plot(rd, m["Sigma_a"], label="axial")
+    axs[0].plot(rd, m["Sigma_r"], label="lateral")
+    axs[0].set_xlabel("relative density")
+    axs[0].set_ylabel("Cauchy stress (MPa)")
+    axs[0].set_title("closed die, default packing (thesis Fig. 6-4)")
+    axs[0].legend()
+    e = res.result.history["energy"]
+    t = res.result.history["time"]
+    for k in ("ALLIE", "ALLPD", "ALLFD", "ALLKE", "ALLWK"):
+        axs[1].plot(t * 1e3, e[k], label=k)
+    axs[1].set_xlabel("time (ms)")
+    axs[1].set_ylabel("energy (mJ)")
+    axs[1].set_title(f"energies (balance error {100 * s['energy_balance_error']:.2f} %)")
+    axs[1].legend(fontsize=7)
+    fig.tight_layout()
+    png = out_dir / "stress_density_ch6.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    rep.info(f"outputs: {png}, {out_dir / 'curve.csv'}, {out_dir / 'summary.json'}, {pvd} (open in ParaView)")
+    rep.figures.update({"relative_density_final": s["relative_density_final"], "target": target,
+                        "energy_balance_error": s["energy_balance_error"], "max_ke_ie_ratio": s["max_ke_ie_ratio"],
+                        "axial_stress_final": s["axial_stress_final"], "lateral_stress_final": float(m["Sigma_r"][-1]),
+                        "min_element_quality": s["min_element_quality"], "steps": s["steps"], "wall_s": wall,
+                        "fields": str(pvd), "vtu_files": len(vtus), "plot": str(png)})
+    return rep.result()
+
+
+if __name__ == "__main__":
+    run_main(main, NAME)

@@ -1,0 +1,213 @@
+"""Thesis chapter 7: the Cocks–Sinka complementary-work ellipse, on the thesis's data and on a
+campaign mpfem runs itself.
+
+1. The thesis's Appendix (``thesis_appendix_kirchhoff.csv``: 7 paths x 11 levels of Ω̄, Kirchhoff
+   T_e, T_h) is fitted freely and with the closed-die constraint R = 1.2 (the corrected eq. 7-5),
+   and the printed parameter set is evaluated on the same data. The file is looked for in
+   ``$MPFEM_SHARED_DATA`` and in ``../shared/data`` next to the repository; without it this part
+   is skipped with a note.
+2. A small campaign: a generated packing (8 coarse granules quick, 12 full) compacted along the 7
+   thesis paths (to relative density 0.8 quick, 0.85 full) with the Table 6-2 particle, the
+   equal-complementary-work table mpfem writes (``cwd_table.csv``, the Appendix layout) and the
+   same fits on it. Its levels are the thesis levels the runs reach, or four levels below the
+   smallest final Ω̄ when they reach fewer than three.
+3. Fig. 7-3 (contours and data in (T_h, T_e)) and Fig. 7-4 (A, B, C against Ω̄ with per-level
+   free ellipses) for both data sets, and the parameters side by side.
+
+Checks: free fit of the thesis data RMS radial error < 5 % (documented 1.43 %), the constrained
+fit holds R = 1.2 to 1e-6, the printed set is far worse (> 20 %, documented 59 %); the campaign
+table has every path at three levels or more, every run completed with energy balance < 2 %, and
+its fit RMS radial error < 10 % with semi-axes A, B below five times the largest stress of the
+data at the highest level (a non-degenerate ellipse; the fit is started from the default, the
+printed set and the thesis-data fit, and the best bounded one is kept). Outputs in ``mpfem-out/ch7_constitutive_law/``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import Report, pyplot, run_main, shared_data_file  # noqa: E402
+
+NAME = "ch7_constitutive_law"
+THESIS_PATH_NAMES = ("SR -1/6", "closed-die", "SR 1/6", "SR 1/3", "SR 1/2", "SR 2/3", "iso")
+#: Coarse granules in quick mode (icosphere level 1, 80 facets, ~80 tets each: ~2 s per path);
+#: with three paths only, each level has three points and the free ellipse (A, B, C) passes through
+#: them exactly, so the eight-parameter fit degenerates (RMS 0 with A ~ 1e6 MPa): use all seven.
+CAMPAIGN = {
+    True: {"n": 8, "subdivisions": 1, "paths": THESIS_PATH_NAMES, "to_density": 0.8},
+    False: {"n": 12, "subdivisions": 2, "paths": THESIS_PATH_NAMES, "to_density": 0.85},
+}
+BOUND_FACTOR = 5.0  # a fitted semi-axis beyond this many times the data's largest stress is degenerate
+CLOSED_DIE_RATIO = 1.2  # thesis §7.2 (Cauchy radial/axial 1/3)
+TOL = {"thesis_rms": 0.05, "printed_rms": 0.20, "constraint": 1e-6, "campaign_rms": 0.10, "energy": 0.02}
+
+
+def run_campaign(out: Path, cfg: dict, rep: Report) -> tuple[Path, dict]:
+    """Generate and mesh the packing, run each path with ``mpfem.compaction.campaign.run_path``
+    (one after the other: the machine is shared), write ``cwd_table.csv`` with ``write_table``."""
+    from mpfem.compaction import CompactionSpec
+    from mpfem.compaction.campaign import THESIS_LEVELS, run_path, slug, write_table
+    from mpfem.compaction.path import LoadingPath
+    from mpfem.io.history import read_history
+    from mpfem.mesh.packing import mesh_packing, random_packing
+    from mpfem.mesh.packing_io import write_packing
+
+    t0 = time.perf_counter()
+    g = random_packing(cfg["n"], seed=7, subdivisions=cfg["subdivisions"])
+    packing, _ = mesh_packing(g, workers=1)
+    folder = write_packing(packing, out / "packing")
+    rep.info(f"packing: {cfg['n']} granules, {sum(p.mesh.n_tets for p in packing.particles)} tets, relative density "
+             f"{g.relative_density:.3f} ({time.perf_counter() - t0:.1f} s)")
+    names, runs, final_cwd = [], {}, {}
+    for p in cfg["paths"]:
+        name = LoadingPath.parse(p).name
+        spec = CompactionSpec(packing=str(folder), path=p, to_density=cfg["to_density"])
+        runs[name] = run_path(spec.to_json(), str(out / slug(name)))
+        history, _ = read_history(out / slug(name) / "compact.h5")
+        final_cwd[name] = float(np.asarray(history["macro"]["complementary_work"])[-1])
+        r = runs[name]
+        rep.info(f"  {name:10s} {r['status']}, {r['steps']} steps, {r['wall_s']:.1f} s, axial stress "
+                 f"{r['axial_stress_final']:.1f} MPa, final cwd {final_cwd[name]:.2f} MJ/m^3, energy balance "
+                 f"{100 * r['energy_balance_error']:.3f} %, ALLKE/ALLIE {100 * r['max_ke_ie_ratio']:.1f} %")
+        names.append(name)
+    reach = min(final_cwd.values())
+    levels = [float(v) for v in THESIS_LEVELS if v < 0.98 * reach]
+    if len(levels) < 3:
+        levels = [round(float(x), 3) for x in np.linspace(0.2, 0.9, 4) * reach]
+    rep.info(f"equal-work levels (MJ/m^3): {levels}")
+    return write_table(out, names, levels), runs
+
+
+def fit_and_report(label: str, data, rep: Report):
+    from mpfem.fit import fit_cocks_sinka, fit_cocks_sinka_levels
+
+    free, free_rep = fit_cocks_sinka(data)
+    cons, cons_rep = fit_cocks_sinka(data, closed_die_ratio=CLOSED_DIE_RATIO)
+    levels = fit_cocks_sinka_levels(data)
+    rep.info(f"{label}: {len(data)} points, free fit RMS r {100 * free_rep.rms_radial_error:.2f} % (max "
+             f"{100 * free_rep.max_abs_radial_error:.2f} %), with R = {CLOSED_DIE_RATIO}: "
+             f"{100 * cons_rep.rms_radial_error:.2f} %")
+    return free, free_rep, cons, cons_rep, levels
+
+
+def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) -> dict:
+    from mpfem.fit import (THESIS_PARAMETERS, evaluate_cocks_sinka, fit_cocks_sinka, fit_cocks_sinka_levels,
+                           load_cocks_sinka_data)
+    from mpfem.fit.plot import plot_cocks_sinka
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rep = Report(f"ch7 Cocks-Sinka ellipse ({'quick' if quick else 'full'})")
+    sets, pngs = {}, []
+
+    # -- 1. the thesis's Appendix ------------------------------------------------------------
+    csv = shared_data_file()
+    if csv is None:
+        rep.info("note: thesis_appendix_kirchhoff.csv not found (set MPFEM_SHARED_DATA to its folder); "
+                 "the thesis part is skipped")
+    else:
+        data = load_cocks_sinka_data(csv)
+        free, free_rep, cons, cons_rep, levels = fit_and_report("thesis Appendix", data, rep)
+        printed = evaluate_cocks_sinka(THESIS_PARAMETERS, data)
+        rep.check("thesis_fit", free_rep.rms_radial_error < TOL["thesis_rms"],
+                  f"free fit of the thesis data: RMS radial error {100 * free_rep.rms_radial_error:.2f} % "
+                  f"(< {100 * TOL['thesis_rms']:.0f} %)")
+        resid = abs(float(cons.closed_die_residual(CLOSED_DIE_RATIO)))
+        ratio = float(cons.closed_die_ratio())
+        rep.check("closed_die_constraint", abs(ratio - CLOSED_DIE_RATIO) < TOL["constraint"],
+                  f"constrained fit: initial closed-die T_e/T_h = {ratio:.8f} (eq. 7-5 residual {resid:.1e}), "
+                  f"RMS {100 * cons_rep.rms_radial_error:.2f} %")
+        rep.check("printed_set", printed.rms_radial_error > TOL["printed_rms"],
+                  f"the printed parameters on their own data: RMS radial error {100 * printed.rms_radial_error:.1f} % "
+                  f"(> {100 * TOL['printed_rms']:.0f} %: they do not describe it, see docs/fit.md)")
+        pngs.append(plot_cocks_sinka(out_dir / "cocks_sinka_thesis.png", free, data, levels))
+        sets["thesis free"] = (free, free_rep)
+        sets["thesis R=1.2"] = (cons, cons_rep)
+        sets["thesis printed"] = (THESIS_PARAMETERS, printed)
+        rep.figures.update({"thesis_rms": free_rep.rms_radial_error, "thesis_constrained_rms": cons_rep.rms_radial_error,
+                            "thesis_closed_die_ratio": ratio, "printed_rms": printed.rms_radial_error})
+
+    # -- 2. a campaign of mpfem's own ----------------------------------------------------------
+    cfg = CAMPAIGN[quick]
+    t0 = time.perf_counter()
+    table, runs = run_campaign(out_dir / "campaign", cfg, rep)
+    t_campaign = time.perf_counter() - t0
+    cdata = load_cocks_sinka_data(table)
+    per_path = {str(p): int(np.sum(cdata.path == p)) for p in np.unique(cdata.path)}
+    ok_runs = all(r["status"] == "completed" and r["energy_balance_error"] < TOL["energy"] for r in runs.values())
+    rep.check("campaign_runs", ok_runs and len(per_path) == len(cfg["paths"]) and min(per_path.values()) >= 3,
+              f"{len(runs)} paths completed (energy balance < {100 * TOL['energy']:.0f} %), table {table.name}: points per path {per_path}")
+    top = float(cdata.cwd.max())
+    smax = float(max(cdata.T_h.max(), cdata.T_e.max()))
+    starts = {"default start": None, "printed-set start": THESIS_PARAMETERS}
+    if "thesis free" in sets:
+        starts["thesis-fit start"] = sets["thesis free"][0]
+    candidates = {}
+    for label, init in starts.items():
+        params, report = fit_cocks_sinka(cdata, initial=init)
+        bounded = bool(params.A(top) < BOUND_FACTOR * smax and params.B(top) < BOUND_FACTOR * smax)
+        candidates[label] = (params, report, bounded)
+        rep.info(f"campaign fit from the {label}: RMS r {100 * report.rms_radial_error:.3f} %, A = {float(params.A(top)):.4g}, "
+                 f"B = {float(params.B(top)):.4g}, C = {float(params.C(top)):.4g} MPa at {top:.2f} MJ/m^3"
+                 + ("" if bounded else " (degenerate: semi-axes far beyond the data)"))
+    ok = {k: v for k, v in candidates.items() if v[2]}
+    best = min(ok, key=lambda k: ok[k][1].rms_radial_error) if ok else "default start"
+    cfree, cfree_rep, bounded = candidates[best]
+    clevels = fit_cocks_sinka_levels(cdata)
+    if any(not v[2] for v in candidates.values()):
+        rep.info("note: a contour whose points share nearly one T_h is fitted to RMS ~0 by an ellipse of huge A "
+                 "centred near -A (a vertical line); the bounded minimum is the physical one")
+    rep.check("campaign_fit", cfree_rep.rms_radial_error < TOL["campaign_rms"] and bounded,
+              f"campaign fit ({best}): RMS radial error {100 * cfree_rep.rms_radial_error:.2f} % "
+              f"(< {100 * TOL['campaign_rms']:.0f} %) with A, B < {BOUND_FACTOR} x {smax:.1f} MPa at the top level")
+    ccons, ccons_rep = fit_cocks_sinka(cdata, closed_die_ratio=CLOSED_DIE_RATIO, initial=cfree)
+    pngs.append(plot_cocks_sinka(out_dir / "cocks_sinka_campaign.png", cfree, cdata, clevels))
+    sets["campaign free"] = (cfree, cfree_rep)
+    sets["campaign R=1.2"] = (ccons, ccons_rep)
+
+    # -- 3. comparison -------------------------------------------------------------------------
+    keys = ("a1", "a2", "a3", "b1", "b2", "b3", "c1", "c2")
+    rep.info("parameters (MJ/m^3, MPa):")
+    rep.info(f"  {'set':15s} " + " ".join(f"{k:>8s}" for k in keys) + "    RMS r   R(0)")
+    for label, (params, report) in sets.items():
+        d = params.as_dict()
+        rep.info(f"  {label:15s} " + " ".join(f"{d[k]:8.4g}" for k in keys)
+                 + f"  {100 * report.rms_radial_error:6.2f}%  {float(params.closed_die_ratio()):.4g}")
+    w = np.array([5.0, 20.0, 40.0, 70.0])
+    rep.info("  A, B, C at cwd = " + ", ".join(f"{x:g}" for x in w) + " MJ/m^3:")
+    for label, (params, _) in sets.items():
+        rep.info(f"  {label:15s} A {np.round(params.A(w), 1)}  B {np.round(params.B(w), 1)}  C {np.round(params.C(w), 1)}")
+    plt = pyplot()
+    fig, axs = plt.subplots(1, 3, figsize=(13, 4))
+    ww = np.linspace(0.05, max(70.0, float(cdata.cwd.max())), 200)
+    for label, (params, _) in sets.items():
+        for ax, f in zip(axs, ("A", "B", "C")):
+            ax.plot(ww, getattr(params, f)(ww), label=label)
+    for ax, f in zip(axs, ("A", "B", "C")):
+        ax.set_xlabel("complementary work per unit initial volume (MJ/m^3)")
+        ax.set_ylabel(f"{f} (MPa)")
+        ax.set_ylim(bottom=0)
+    axs[0].set_ylim(0, 120)
+    axs[0].legend(fontsize=7)
+    fig.suptitle("Cocks-Sinka functions: thesis data, printed set, mpfem campaign (Fig. 7-4)")
+    fig.tight_layout()
+    png = out_dir / "cocks_sinka_functions.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    pngs.append(png)
+    rep.info("plots: " + ", ".join(str(p) for p in pngs))
+    rep.figures.update({"campaign_rms": cfree_rep.rms_radial_error, "campaign_constrained_rms": ccons_rep.rms_radial_error,
+                        "campaign_points": len(cdata), "campaign_paths": per_path, "campaign_table": str(table),
+                        "campaign_wall_s": t_campaign, "thesis_data": str(csv) if csv else None,
+                        "parameters": {k: v[0].as_dict() for k, v in sets.items()},
+                        "plots": [str(p) for p in pngs]})
+    return rep.result()
+
+
+if __name__ == "__main__":
+    run_main(main, NAME)
