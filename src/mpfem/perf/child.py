@@ -106,14 +106,14 @@ def compile_run() -> dict:
 
     t_import = time.perf_counter() - t0
     a = box((1.0, 1.0, 1.0), (2, 2, 2))
-    b = box((1.0, 1.0, 1.0), (2, 2, 2), origin=(0.0, 0.0, 0.999))
+    b = box((1.0, 1.0, 1.0), (2, 2, 2), origin=(0.0, 0.0, 1.001))
     c = box((1.0, 1.0, 1.0), (2, 2, 2), origin=(1.2, 0.0, 0.0))
     d = box((1.0, 1.0, 1.0), (2, 2, 2), origin=(1.2, 0.0, 1.5))
     j2 = J2(1500.0, 0.35, 1.48e-9, hardening=((0.0, 45.0), (0.5, 100.0)))
     el = Elastic(1500.0, 0.35, 1.48e-9)
     model = build_model([PartInput("a", a, j2, "tet4-anp"), PartInput("b", b, el, "tet4-anp"),
                          PartInput("c", c, j2, "tet4"), PartInput("d", d, el, "tet4")])
-    walls = [RigidWall("top", (0, 0, 2.0), (0, 0, -1.0), WallMotion(velocity=np.array([0, 0, -100.0])), friction=0.1),
+    walls = [RigidWall("top", (0, 0, 2.001), (0, 0, -1.0), WallMotion(velocity=np.array([0, 0, -100.0])), friction=0.1),
              RigidWall("bottom", (0, 0, 0), (0, 0, 1.0))]
     t1 = time.perf_counter()
     Simulation(model, walls + [ParticleContact(friction=0.1)], duration=1.0, max_steps=5).run()
