@@ -137,22 +137,26 @@ def calculix_comparison(n_tets: int = 6000, increments: int = 200, models=("elas
             tm_short, _, _ = _mpfem_run(mesh, mat, dt, short, velocity, probe, threads)
             tc_long, u_c = _ccx_run(out["ccx"], mesh, mat, dt, increments, velocity, probe, threads, workdir)
             tc_short, _ = _ccx_run(out["ccx"], mesh, mat, dt, short, velocity, probe, threads, workdir)
-            m_inc = max(tm_long - tm_short, 1e-12) / (increments - short)
-            c_inc = max(tc_long - tc_short, 1e-12) / (increments - short)
+            m_inc = (tm_long - tm_short) / (increments - short)
+            c_inc = (tc_long - tc_short) / (increments - short)
             ne = mesh.n_tets
+            measurable = m_inc > 0 and c_inc > 0
             case = {
                 "elements": ne, "dt": dt, "ccx_stable_dt": dt_ccx, "steps_mpfem": steps,
                 "mpfem_wall_s": tm_long, "ccx_wall_s": tc_long,
-                "mpfem_ns_per_element_increment": 1e9 * m_inc / ne,
-                "ccx_ns_per_element_increment": 1e9 * c_inc / ne,
-                "ccx_over_mpfem": c_inc / m_inc,
+                "mpfem_ns_per_element_increment": 1e9 * m_inc / ne if measurable else None,
+                "ccx_ns_per_element_increment": 1e9 * c_inc / ne if measurable else None,
+                "ccx_over_mpfem": c_inc / m_inc if measurable else None,
                 "probe_node": probe,
                 "probe_displacement_mpfem": u_m.tolist(), "probe_displacement_ccx": u_c.tolist(),
                 "probe_relative_difference": float(np.linalg.norm(u_c - u_m) / max(np.linalg.norm(u_m), 1e-300)),
             }
             out["cases"][name] = case
             out["elements"] = ne
-            ratios.append(c_inc / m_inc)
+            if measurable:
+                ratios.append(c_inc / m_inc)
+            else:
+                out.setdefault("reason", "the run-length difference is below the timing noise: more tets or increments")
     out["calculix_over_mpfem_time_ratio"] = float(np.exp(np.mean(np.log(ratios)))) if ratios else None
     out["target_ratio"] = 10.0
     out["loadavg"] = list(os.getloadavg())
