@@ -25,7 +25,7 @@ import mpfem.study
 PENALTY_SCALES = (3.0, 10.0, 30.0)
 MESH_SIZES = (0.04, 0.03)
 #: The quick grid (the test of this example).
-QUICK = {"contact.penalty_scale": [10.0], "mesh_size": [0.04]}
+QUICK = {"contact.penalty_scale": [3.0], "mesh_size": [0.04]}
 #: Requested accuracy of the contact force at a/R = 0.2.
 TOLERANCE = 0.03
 

@@ -27,9 +27,9 @@ def test_hertz_mesh_mass_scaling_example(tmp_path):
 
 @pytest.mark.slow
 def test_pair_penalty_mesh_example(tmp_path):
-    """Quick grid (one run, ~50-100 s on a busy 2-core machine): the pair force is within 3 % of
-    Hertz with the finite-sphere term (pair_sphere_force) at a contact mesh of 0.04 mm
-    (measured 1.1 %; plain pair Hertz is 13 % softer)."""
+    """Quick grid (one run, ~30 s on a busy 2-core machine): at penalty scale 3 and a contact mesh
+    of 0.04 mm the pair force is within 3 % of Hertz with the finite-sphere term
+    (pair_sphere_force; measured 1.8 %, while plain pair Hertz is 13 % softer)."""
     result = _load("study_pair_penalty_mesh").main(tmp_path, quick=True)
     (row,) = result.rows
     assert row["status"] == "completed" and row["error"] < 0.03
