@@ -482,15 +482,29 @@ def _json_default(v):
     return str(v)
 
 
+def _warm_up(scene, sim) -> None:
+    """Two steps of the same model and terms (fresh objects): numba loads or compiles the
+    kernels the grid uses, so that the first row's wall time is not charged for it."""
+    from mpfem.solver.simulation import Simulation
+
+    try:
+        Simulation(sim.model, scene.build_terms(), duration=sim.duration, dt_safety=sim.dt_safety, dt=sim.forced_dt,
+                   threads=sim.threads, max_steps=2).run()
+    except MpfemError:
+        pass
+
+
 def run(scene, vary: dict | None = None, reference: str | None = None, quantity: str = DEFAULT_QUANTITY,
-        threads: int | None = None, progress: Callable[[dict], None] | None = None) -> StudyResult:
+        threads: int | None = None, progress: Callable[[dict], None] | None = None,
+        warm_up: bool = True) -> StudyResult:
     """Run ``scene`` at every combination of the knob values in ``vary``.
 
     scene: a built-in name (``"hertz"``, ``"hertz-pair"``), a TOML path, a scene dict, or a
     callable ``knobs -> scene dict``. vary: ``{knob: [values]}`` (module docstring); the grid is
     their product, in the given order. reference: ``"hertz"``, ``"finest"`` or a CSV path
     (default: ``"hertz"`` for the built-ins, else ``"finest"``). threads: override
-    ``solver.threads`` of every run. progress: called with each row as it completes.
+    ``solver.threads`` of every run. progress: called with each row as it completes. warm_up:
+    run two steps of the first setting before timing it (kernel loading is not its cost).
     """
     from mpfem.scene import Scene
 
@@ -510,6 +524,11 @@ def run(scene, vary: dict | None = None, reference: str | None = None, quantity:
             data.setdefault("solver", {})["threads"] = int(threads)
         sc = Scene.from_dict(data, base_dir=getattr(build, "base_dir", None))
         sim = sc.simulation()
+        if warm_up and not rows:
+            # load the compiled kernels once, outside the timing of the first row
+            t_warm = time.perf_counter()
+            _warm_up(sc, sim)
+            t0 += time.perf_counter() - t_warm
         try:
             result = sim.run()
         except MpfemError as exc:
