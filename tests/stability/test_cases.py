@@ -12,9 +12,9 @@ from mpfem.study.stability import CASES, ENERGY_TOLERANCE, run_case
 #: Cases the solver does not yet handle as the issue asks; each names the change it needs
 #: (docs/troubleshooting.md and the study notes have the numbers).
 KNOWN_GAPS = {
-    "initial_overlap": "the solver does not check initial overlaps before the first step: a block sunk "
-                       "0.05 mm into its base completes with an 8 % energy balance error (needs "
-                       "ParticleContact.initial_overlaps in Simulation._start and an InputError/option)",
+    "initial_overlap_push": "solver.initial_overlap = 'warn' lets the full penalty force push the parts apart: "
+                            "a 0.05 mm overlap costs 7 % of the energy balance (ALLKE/ALLIE 6.9); a gentle "
+                            "push (ramp the initial gaps out over some steps) is not implemented",
 }
 
 

@@ -70,12 +70,12 @@ def test_soft_contact_reports_its_penetration():
 
 def test_quasi_static_and_energy_warnings():
     """A wall hitting at 0.8 c_d is dynamic (ALLKE/ALLIE > 5 %) and still within 1 % of the
-    energy balance; a block that starts 0.05 mm inside its base (no overlap check yet) loses 8 %
-    of it: both are warned about."""
+    energy balance; a block that starts 0.05 mm inside its base, pushed out by the penalty
+    (initial_overlap = 'warn'), loses 7 % of it: both are warned about."""
     impact = mpfem.run(S.impact_scene()).summary
     assert any(w.startswith("ALLKE/ALLIE") for w in impact["warnings"])
     assert impact["energy_balance_error"] < 0.01
-    overlap = mpfem.run(S.overlap_scene()).summary
+    overlap = mpfem.run(S.overlap_scene(option="warn")).summary
     assert overlap["energy_balance_error"] > 0.01
     assert any(w.startswith("energy balance error") for w in overlap["warnings"])
 
@@ -98,29 +98,29 @@ def test_verify_stability_json_rows(capsys):
     assert rows[1]["outcome"] == "stable"
 
 
-# -- gaps: what the summary does not say yet (the change each needs is in the reason) -------------
-@pytest.mark.xfail(strict=True, reason="the summary names the controlling element even when a wall's penalty "
-                   "spring sets the increment (115x smaller here); it needs the controlling term "
-                   "(Simulation._summary: report min over terms of stable_dt with the term's name)")
+# -- what the summary says about the increment and the first steps ------------------------------
 def test_summary_names_the_penalty_that_controls_the_increment():
+    """Walls at 1000x the default penalty: the elements allow 100x the increment the walls' springs
+    do, and the summary says the springs limit it, and by how much."""
     s = mpfem.run(S.wall_penalty_scene(S.STIFF_FACTOR, duration=1.0e-5)).summary
-    ctrl = s["controlling_element"]
-    assert "controlling_term" in s or 0.9 * ctrl["dt_element"] == pytest.approx(s["dt"], rel=0.05)
+    assert s["increment_limited_by"].startswith("penalty springs")
+    assert "top" in s["increment_limited_by"]
+    assert s["penalty_increment"] == pytest.approx(s["dt"], rel=1e-9)
+    assert 0.9 * s["controlling_element"]["dt_element"] > 50 * s["dt"]
 
 
-@pytest.mark.xfail(strict=True, reason="mass scaling to a target dt sees the elements only: the walls' penalty "
-                   "springs keep the increment 16 % below the target on the sliver mesh (47 % on the coarse "
-                   "Hertz sphere) with no warning (model.build_model / Simulation._summary)")
-def test_mass_scaling_reaches_its_target_or_says_why():
+def test_mass_scaling_that_misses_its_target_says_why():
+    """On the sliver mesh the walls' springs keep the increment at 0.84 of the mass-scaling
+    target: the summary warns and names the penalty springs."""
     s = S.run_case("sliver_mass_scaled").result.summary
     target = S.sliver_free_increment()
-    assert s["dt"] == pytest.approx(target, rel=0.01) or any("target" in w for w in s["warnings"])
+    assert s["dt"] < 0.9 * target
+    assert any("targets dt" in w and "penalty springs" in w for w in s["warnings"])
 
 
-@pytest.mark.xfail(strict=True, reason="the energy blow-up check compares round-off-level energies at step 1 "
-                   "(3e-12 mJ) and stops a sound frictional run when history_every = 1 "
-                   "(Simulation._check_energy needs an absolute floor or a minimum number of steps)")
 def test_energy_check_does_not_fire_on_round_off_at_the_first_step():
+    """With friction and history_every = 1 the energies at step 1 are round-off (1e-12 mJ); the
+    blow-up check waits ENERGY_CHECK_MIN_STEPS steps, and the run is sound."""
     scene = S.wall_stick_slip_scene()
     scene["output"]["history_every"] = 1
     try:
@@ -128,3 +128,15 @@ def test_energy_check_does_not_fire_on_round_off_at_the_first_step():
     except InstabilityError as exc:
         pytest.fail(str(exc))
     assert s["energy_balance_error"] < 1e-3
+
+
+def test_initial_overlap_is_refused_before_the_first_step():
+    """A block sunk 0.05 mm into its base: an InputError that names the overlap and the options,
+    before any step; 'shrink' clears it and says so."""
+    from mpfem.errors import InputError
+
+    with pytest.raises(InputError, match="overlap") as info:
+        mpfem.run(S.overlap_scene())
+    assert "shrink" in str(info.value)
+    s = mpfem.run(S.overlap_scene(option="shrink")).summary
+    assert s["max_penetration"] == 0.0 and s["energy_balance_error"] < 0.01

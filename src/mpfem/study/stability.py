@@ -261,11 +261,23 @@ def die_scene() -> dict:
             "output": {"history_every": 20}}
 
 
-def overlap_scene(overlap: float = 0.05) -> dict:
-    """An MCC block sunk ``overlap`` mm into its base at the start (elastic, at rest)."""
+def overlap_scene(overlap: float = 0.05, option: str | None = None) -> dict:
+    """An MCC block sunk ``overlap`` mm into its base at the start (elastic, at rest);
+    ``option`` sets ``solver.initial_overlap`` ("error" by default, "warn", "shrink")."""
     scene = _blocks(MCC_ELASTIC, MCC_ELASTIC, {"friction": 0.0}, strain=0.0, duration=2.0e-6,
                     upper_origin_z=0.5 - overlap)
+    if option is not None:
+        scene["solver"]["initial_overlap"] = option
     return scene
+
+
+def _check_shrink_reported(result, sim) -> list[str]:
+    out = []
+    if not any("shrink" in w for w in result.summary["warnings"]):
+        out.append("the summary does not say that the parts were shrunk")
+    if result.summary["max_penetration"] > 0:
+        out.append(f"parts still penetrate by {result.summary['max_penetration']:.3g} mm")
+    return out
 
 
 #: Stick-slip cases: friction coefficient, shear travel of the top wall (mm) against its normal
@@ -452,6 +464,11 @@ CASES: tuple[Case, ...] = (
     Case("initial_overlap", "block sunk 0.05 mm into its base at the start", overlap_scene,
          expect=("error",), error_pattern=r"overlap", contact=True, report_overlaps=True, error_by_step=0,
          notes="must be reported before the first step (step 0), not turned into a contact force"),
+    Case("initial_overlap_shrink", "the same, solver.initial_overlap = 'shrink': parts shrunk, then run",
+         lambda: overlap_scene(option="shrink"), contact=True, checks=(_check_shrink_reported,)),
+    Case("initial_overlap_push", "the same, solver.initial_overlap = 'warn': the penalty pushes them apart",
+         lambda: overlap_scene(option="warn"), expect=("stable", "error"), contact=True,
+         notes="a gentle push would ramp the initial gap out over some steps"),
     Case("stick_slip_walls_mu1", "mu = 1 walls press and drag a cube: ALLFD >= 0 and non-decreasing",
          wall_stick_slip_scene, checks=(_check_allfd,), probe_allfd=True),
     Case("stick_slip_contact_mu1", "mu = 1 between block and base, dragged: ALLFD >= 0, non-decreasing",
