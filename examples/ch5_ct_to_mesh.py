@@ -118,7 +118,7 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     ax = fig.add_subplot(projection="3d")
     cmap = plt.get_cmap("tab20")
     for i, s in enumerate(surfaces):
-        ax.add_collection3d(Poly3DCollection(s.vertices[s.faces], facecolor=cmap(i % 20), edgecolor="none", alpha=0.9))
+        ax.add_collection3d(Poly3DCollection(s.vertices[s.faces], facecolors=cmap(i % 20), edgecolor="none", shade=True))
     lo, hi = np.asarray(g.box_min), np.asarray(g.box_max)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])

@@ -158,10 +158,11 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     ok = {k: v for k, v in candidates.items() if v[2]}
     best = min(ok, key=lambda k: ok[k][1].rms_radial_error) if ok else "default start"
     cfree, cfree_rep, bounded = candidates[best]
-    clevels = fit_cocks_sinka_levels(cdata)
+    clevels = [lf for lf in fit_cocks_sinka_levels(cdata) if max(lf.A, lf.B) < BOUND_FACTOR * smax]
     if any(not v[2] for v in candidates.values()):
         rep.info("note: a contour whose points share nearly one T_h is fitted to RMS ~0 by an ellipse of huge A "
-                 "centred near -A (a vertical line); the bounded minimum is the physical one")
+                 "centred near -A (a vertical line); the bounded minimum is the physical one (per-level free "
+                 f"ellipses: {len(clevels)} of {len(np.unique(cdata.level))} bounded, only those are plotted)")
     rep.check("campaign_fit", cfree_rep.rms_radial_error < TOL["campaign_rms"] and bounded,
               f"campaign fit ({best}): RMS radial error {100 * cfree_rep.rms_radial_error:.2f} % "
               f"(< {100 * TOL['campaign_rms']:.0f} %) with A, B < {BOUND_FACTOR} x {smax:.1f} MPa at the top level")
