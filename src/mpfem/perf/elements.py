@@ -143,8 +143,18 @@ def element_benchmark(kind: str, n_tets: int, threads: int, steps: int = 20, rep
         "cpu_samples": cpu,
         "plastic_fraction": plastic_fraction(s),
         "valid": ok,
+        "threading_layer": _threading_layer(),
         "loadavg": list(os.getloadavg()),
     }
+
+
+def _threading_layer() -> str | None:
+    import numba
+
+    try:
+        return numba.threading_layer()
+    except ValueError:  # no parallel region has run yet
+        return None
 
 
 def _copy_state(state):
