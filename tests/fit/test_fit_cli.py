@@ -8,10 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mpfem.post import thesis_appendix_path
+
 import mpfem.cli
 from mpfem.fit import hertz_approach, hertz_force
 
-THESIS_TABLE = Path(__file__).resolve().parents[3] / "shared" / "data" / "thesis_appendix_kirchhoff.csv"
+THESIS_TABLE = thesis_appendix_path()  # the shipped copy of ../shared/data/thesis_appendix_kirchhoff.csv
 R, E, NU = 0.45, 1500.0, 0.35
 
 

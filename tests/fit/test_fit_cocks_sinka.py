@@ -4,6 +4,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from mpfem.post import thesis_appendix_path
 from scipy.optimize import brentq
 
 from mpfem.errors import InputError
@@ -13,7 +15,7 @@ from mpfem.fit import (THESIS_PARAMETERS, CocksSinkaParameters, a1_from_closed_d
 from mpfem.fit import closed_die_check, summarise_suspects
 from mpfem.fit.cocks_sinka import printed_closed_die_relation
 
-THESIS_TABLE = Path(__file__).resolve().parents[3] / "shared" / "data" / "thesis_appendix_kirchhoff.csv"
+THESIS_TABLE = thesis_appendix_path()  # the shipped copy of ../shared/data/thesis_appendix_kirchhoff.csv
 # A realistic parameter set (close to the fit of the thesis table), MPa for Ω̄ in MJ/m³.
 TRUE = CocksSinkaParameters(a1=1.08, a2=0.369, a3=0.0073, b1=3.01, b2=0.842, b3=0.0041, c1=1.674, c2=0.0874)
 LEVELS = np.array([5, 10, 15, 20, 25, 30, 40, 47, 55, 60, 70], dtype=float)

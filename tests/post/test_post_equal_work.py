@@ -5,11 +5,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mpfem.post import thesis_appendix_path
+
 from mpfem.errors import InputError
 from mpfem.post import (EQUAL_WORK_COLUMNS, box_measures, equal_work_table, paths_from_table, read_table,
                         write_equal_work_table)
 
-THESIS_TABLE = Path(__file__).resolve().parents[3] / "shared" / "data" / "thesis_appendix_kirchhoff.csv"
+THESIS_TABLE = thesis_appendix_path()  # the shipped copy of ../shared/data/thesis_appendix_kirchhoff.csv
 MCC_DENSITY = 1.48e-9          # t/mm^3, fully dense microcrystalline cellulose (thesis §3.1)
 ROUNDOFF = 1e-12               # relative
 

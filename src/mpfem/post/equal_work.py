@@ -156,3 +156,9 @@ def paths_from_table(table: Table | str | Path, solid_density: float) -> dict[st
         m["relative_density"] = cols["density"][idx] / (solid_density * KG_PER_M3_PER_T_PER_MM3)
         paths[name] = m
     return paths
+
+
+def thesis_appendix_path() -> Path:
+    """The thesis's Appendix table shipped with mpfem (``mpfem/data/thesis_appendix_kirchhoff.csv``,
+    a byte-identical copy of the transcription, typos included: it is real-world data)."""
+    return Path(__file__).resolve().parents[1] / "data" / "thesis_appendix_kirchhoff.csv"
