@@ -149,7 +149,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     rep.info(f"Hertz fit of the unloading branch: E = {hz.E:.1f} ± {hz.E_std:.1f} MPa, offset "
              f"{hz.offset * 1e3:.2f} mm·1e-3 (true {RESIDUAL_DISPLACEMENT * 1e3:.2f}), R² = {hz.r2:.4f}")
     e_err = abs(hz.E / E_TRUE - 1.0)
-    rep.check("E", e_err < E_TOL, f"E = {hz.E:.1f} MPa vs {E_TRUE:.0f} truth: {100 * e_err:.2f} % (< {100 * E_TOL:.0f} %)")
+    rep.check("E", e_err < E_TOL,
+              f"E = {hz.E:.1f} MPa vs {E_TRUE:.0f} truth: {100 * e_err:.2f} % (< {100 * E_TOL:.0f} %)")
 
     d_br, F_br = breakage_curve(rng)
     br = analyse_breakage(d_br, F_br, RADIUS, hz.E, NU)

@@ -108,7 +108,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
                       data["mass"], solid_density=SOLID_DENSITY, compliance=comp)
     rd_err = float(np.max(np.abs(die["relative_density"] / t["rd"] - 1.0)))
     rep.check("relative_density", rd_err < TOL["rd"],
-              f"relative density after the compliance correction: max error {100 * rd_err:.3f} % (< {100 * TOL['rd']:.1f} %)")
+              f"relative density after the compliance correction: max error {100 * rd_err:.3f} % "
+              f"(< {100 * TOL['rd']:.1f} %)")
     jw_err = float(np.max(np.abs(die["sigma_axial"] / t["sigma_z"] - 1.0)))
     rep.check("janssen_walker", jw_err < TOL["jw"],
               f"Janssen-Walker mean vs true mean axial stress: max {100 * jw_err:.3f} % (< {100 * TOL['jw']:.1f} %); "

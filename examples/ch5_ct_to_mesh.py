@@ -72,7 +72,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     vol_err = np.array([s.volume / scan.volumes[k] - 1.0 for s, k in zip(surfaces, match)])
     cen_err = np.array([np.linalg.norm(s.centroid - scan.centroids[k]) for s, k in zip(surfaces, match)])
     rep.check("volumes", len(set(match)) == len(match) and np.all(np.abs(vol_err) < TOL["volume"]),
-              f"particle volumes vs truth: worst {100 * np.max(np.abs(vol_err)):.2f} % (< {100 * TOL['volume']:.0f} %), "
+              f"particle volumes vs truth: worst {100 * np.max(np.abs(vol_err)):.2f} % "
+              f"(< {100 * TOL['volume']:.0f} %), "
               f"mean {100 * vol_err.mean():+.2f} % (blur and smoothing shrink convex shapes)")
     rep.check("centroids", np.all(cen_err < scan.voxel),
               f"centroids: worst {cen_err.max() * 1e3:.1f} um (< one voxel, {scan.voxel * 1e3:.0f} um)")
@@ -88,7 +89,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     stls = sorted(folder.parent.glob("*.stl"))
     qmin = min(m.quality.min_radius_ratio for m in meshed)
     dv = np.array([m.volume_change for m in meshed])
-    rep.check("meshes", qmin > TOL["quality"] and np.all(np.abs(dv) < TOL["mesh_volume"]) and len(stls) == len(surfaces),
+    meshes_ok = qmin > TOL["quality"] and np.all(np.abs(dv) < TOL["mesh_volume"]) and len(stls) == len(surfaces)
+    rep.check("meshes", meshes_ok,
               f"{sum(m.mesh.n_tets for m in meshed)} tets in {len(meshed)} meshes ({t_mesh:.1f} s), worst radius ratio "
               f"{qmin:.3f} (> {TOL['quality']}), tet/surface volume change worst {100 * np.max(np.abs(dv)):.2f} % "
               f"(< {100 * TOL['mesh_volume']:.0f} %), {len(stls)} STL files")
@@ -108,7 +110,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
             f.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in r) + "\n")
     rep.info("  id  true V   CT V    dV %  dc um  r_eq mm  faces  tets  q_min")
     for r in rows:
-        rep.info(f"  {r[0]:2d}  {r[2]:.4f}  {r[3]:.4f}  {r[4]:+5.2f}  {r[5]:5.1f}  {r[6]:.3f}  {r[7]:5d}  {r[8]:5d}  {r[10]:.3f}")
+        rep.info(f"  {r[0]:2d}  {r[2]:.4f}  {r[3]:.4f}  {r[4]:+5.2f}  {r[5]:5.1f}  {r[6]:.3f}  {r[7]:5d}  "
+                 f"{r[8]:5d}  {r[10]:.3f}")
 
     # -- pictures ------------------------------------------------------------------------------
     plt = pyplot()
@@ -118,7 +121,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     ax = fig.add_subplot(projection="3d")
     cmap = plt.get_cmap("tab20")
     for i, s in enumerate(surfaces):
-        ax.add_collection3d(Poly3DCollection(s.vertices[s.faces], facecolors=cmap(i % 20), edgecolor="none", shade=True))
+        ax.add_collection3d(Poly3DCollection(s.vertices[s.faces], facecolors=cmap(i % 20), edgecolor="none",
+                                             shade=True))
     lo, hi = np.asarray(g.box_min), np.asarray(g.box_max)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
@@ -142,10 +146,12 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     fig.savefig(png2, dpi=110)
     plt.close(fig)
     rep.info(f"outputs: {png}, {png2}, {csv}, {folder}")
-    rep.figures.update({"particles": len(surfaces), "granules": cfg["n"], "max_volume_error": float(np.max(np.abs(vol_err))),
-                        "max_centroid_error": float(cen_err.max()), "voxel": scan.voxel, "min_radius_ratio": qmin,
-                        "max_mesh_volume_change": float(np.max(np.abs(dv))), "tets": int(sum(m.mesh.n_tets for m in meshed)),
-                        "stl_files": len(stls), "packing": str(folder), "plots": [str(png), str(png2)], "table": str(csv),
+    rep.figures.update({"particles": len(surfaces), "granules": cfg["n"],
+                        "max_volume_error": float(np.max(np.abs(vol_err))), "max_centroid_error": float(cen_err.max()),
+                        "voxel": scan.voxel, "min_radius_ratio": qmin,
+                        "max_mesh_volume_change": float(np.max(np.abs(dv))),
+                        "tets": int(sum(m.mesh.n_tets for m in meshed)), "stl_files": len(stls),
+                        "packing": str(folder), "plots": [str(png), str(png2)], "table": str(csv),
                         "wall_s": t_scan + t_seg + t_mesh})
     return rep.result()
 

@@ -64,14 +64,16 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     rd = m["relative_density"]
     for level in np.linspace(rd[0], rd[-1], 7)[1:]:
         i = min(int(np.searchsorted(rd, level)), rd.size - 1)
-        rep.info(f"  {rd[i]:16.3f}   {m['Sigma_a'][i]:11.2f}   {m['Sigma_r'][i]:13.2f}   {m['T_h'][i]:9.2f}   {m['T_e'][i]:9.2f}")
+        rep.info(f"  {rd[i]:16.3f}   {m['Sigma_a'][i]:11.2f}   {m['Sigma_r'][i]:13.2f}   {m['T_h'][i]:9.2f}   "
+                 f"{m['T_e'][i]:9.2f}")
 
     rd_err = abs(s["relative_density_final"] - target)
     rep.check("density", s["status"] == "completed" and rd_err < TOL["density"],
               f"final relative density {s['relative_density_final']:.4f} (target {target}, |error| < {TOL['density']})")
     rep.check("energy", s["energy_balance_error"] < TOL["energy"],
               f"energy balance error {100 * s['energy_balance_error']:.3f} % (< {100 * TOL['energy']:.0f} %)")
-    rep.check("elements", s["min_element_quality"] > 0.0, f"minimum element quality at the end {s['min_element_quality']:.3f} (> 0)")
+    rep.check("elements", s["min_element_quality"] > 0.0,
+              f"minimum element quality at the end {s['min_element_quality']:.3f} (> 0)")
     half = rd > rd[0] + 0.5 * (rd[-1] - rd[0])
     rising = bool(m["Sigma_a"][-1] > 0 and m["Sigma_a"][-1] > m["Sigma_a"][half][0])
     lateral_ok = bool(np.all(m["Sigma_r"][half] < m["Sigma_a"][half]))

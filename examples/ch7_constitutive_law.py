@@ -129,7 +129,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
         sets["thesis free"] = (free, free_rep)
         sets["thesis R=1.2"] = (cons, cons_rep)
         sets["thesis printed"] = (THESIS_PARAMETERS, printed)
-        rep.figures.update({"thesis_rms": free_rep.rms_radial_error, "thesis_constrained_rms": cons_rep.rms_radial_error,
+        rep.figures.update({"thesis_rms": free_rep.rms_radial_error,
+                            "thesis_constrained_rms": cons_rep.rms_radial_error,
                             "thesis_closed_die_ratio": ratio, "printed_rms": printed.rms_radial_error})
 
     # -- 2. a campaign of mpfem's own ----------------------------------------------------------
@@ -141,7 +142,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     per_path = {str(p): int(np.sum(cdata.path == p)) for p in np.unique(cdata.path)}
     ok_runs = all(r["status"] == "completed" and r["energy_balance_error"] < TOL["energy"] for r in runs.values())
     rep.check("campaign_runs", ok_runs and len(per_path) == len(cfg["paths"]) and min(per_path.values()) >= 3,
-              f"{len(runs)} paths completed (energy balance < {100 * TOL['energy']:.0f} %), table {table.name}: points per path {per_path}")
+              f"{len(runs)} paths completed (energy balance < {100 * TOL['energy']:.0f} %), table {table.name}: "
+              f"points per path {per_path}")
     top = float(cdata.cwd.max())
     smax = float(max(cdata.T_h.max(), cdata.T_e.max()))
     starts = {"default start": None, "printed-set start": THESIS_PARAMETERS}
@@ -152,7 +154,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
         params, report = fit_cocks_sinka(cdata, initial=init)
         bounded = bool(params.A(top) < BOUND_FACTOR * smax and params.B(top) < BOUND_FACTOR * smax)
         candidates[label] = (params, report, bounded)
-        rep.info(f"campaign fit from the {label}: RMS r {100 * report.rms_radial_error:.3f} %, A = {float(params.A(top)):.4g}, "
+        rep.info(f"campaign fit from the {label}: RMS r {100 * report.rms_radial_error:.3f} %, "
+                 f"A = {float(params.A(top)):.4g}, "
                  f"B = {float(params.B(top)):.4g}, C = {float(params.C(top)):.4g} MPa at {top:.2f} MJ/m^3"
                  + ("" if bounded else " (degenerate: semi-axes far beyond the data)"))
     ok = {k: v for k, v in candidates.items() if v[2]}
@@ -182,7 +185,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     w = np.array([5.0, 20.0, 40.0, 70.0])
     rep.info("  A, B, C at cwd = " + ", ".join(f"{x:g}" for x in w) + " MJ/m^3:")
     for label, (params, _) in sets.items():
-        rep.info(f"  {label:15s} A {np.round(params.A(w), 1)}  B {np.round(params.B(w), 1)}  C {np.round(params.C(w), 1)}")
+        rep.info(f"  {label:15s} A {np.round(params.A(w), 1)}  B {np.round(params.B(w), 1)}  "
+                 f"C {np.round(params.C(w), 1)}")
     plt = pyplot()
     fig, axs = plt.subplots(1, 3, figsize=(13, 4))
     ww = np.linspace(0.05, max(70.0, float(cdata.cwd.max())), 200)
@@ -202,7 +206,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     plt.close(fig)
     pngs.append(png)
     rep.info("plots: " + ", ".join(str(p) for p in pngs))
-    rep.figures.update({"campaign_rms": cfree_rep.rms_radial_error, "campaign_constrained_rms": ccons_rep.rms_radial_error,
+    rep.figures.update({"campaign_rms": cfree_rep.rms_radial_error,
+                        "campaign_constrained_rms": ccons_rep.rms_radial_error,
                         "campaign_points": len(cdata), "campaign_paths": per_path, "campaign_table": str(table),
                         "campaign_wall_s": t_campaign, "thesis_data": str(csv) if csv else None,
                         "parameters": {k: v[0].as_dict() for k, v in sets.items()},

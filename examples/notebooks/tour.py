@@ -37,7 +37,8 @@ hertz = fit_hertz(d, F, radius=0.45, nu=0.35)
 d_break = np.linspace(0.0, 0.12, 200)
 F_break = np.where(d_break <= 0.09, 12.0 * (d_break / 0.09) ** 1.5, 7.0)
 breakage = analyse_breakage(d_break[1:], F_break[1:], 0.45, hertz.E, 0.35)
-print(f"E = {hertz.E:.0f} ± {hertz.E_std:.0f} MPa; break at {breakage.break_force:.1f} N -> sigma_y = {breakage.sigma_y:.1f} MPa")
+print(f"E = {hertz.E:.0f} ± {hertz.E_std:.0f} MPa; "
+      f"break at {breakage.break_force:.1f} N -> sigma_y = {breakage.sigma_y:.1f} MPa")
 tour = {"E": hertz.E, "sigma_y": breakage.sigma_y}
 
 # %% [markdown]
@@ -94,7 +95,8 @@ rows = equal_work_table(paths, levels, solid_density=1.48e-9)
 table = write_equal_work_table(OUT / "cwd_table.csv", rows)
 print("levels (MJ/m^3):", levels)
 for r in rows:
-    print(f"  {r['test']:10s} cwd {r['cwd']:7.3f}  T_h {r['T_kh']:7.2f}  T_e {r['T_ke']:7.2f} MPa  density {r['density']:.0f} kg/m^3")
+    print(f"  {r['test']:10s} cwd {r['cwd']:7.3f}  T_h {r['T_kh']:7.2f}  T_e {r['T_ke']:7.2f} MPa  "
+          f"density {r['density']:.0f} kg/m^3")
 tour["table_rows"] = len(rows)
 
 # %% [markdown]
