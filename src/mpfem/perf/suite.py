@@ -2,9 +2,10 @@
 dict (see ``docs/performance.md`` for every key) and writes each section's JSON to
 ``benchmarks/results/`` (or ``out_dir``).
 
-Sizes: ``size`` scales every problem (1.0 = the documented sizes, ``--quick`` uses smaller
-repetition counts and a 1 M-tet scaling point only when not quick); tests pass a tiny size and
-a subset of ``sections``. Targets are printed with the factor by which they are met or
+Sizes: ``size`` scales every problem (1.0 = the documented sizes: 300 k tets for the element
+kernels, 10 k ... 1 M for scaling); ``--quick`` keeps the sizes and uses fewer steps and
+repetitions (and a smaller CalculiX problem); tests pass a tiny size and a subset of
+``sections``. Targets are printed with the factor by which they are met or
 missed; nothing is asserted.
 """
 
