@@ -191,15 +191,19 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     fig, axs = plt.subplots(1, 3, figsize=(13, 4))
     ww = np.linspace(0.05, max(70.0, float(cdata.cwd.max())), 200)
     for label, (params, _) in sets.items():
+        top_of_data = float(cdata.cwd.max()) if label.startswith("campaign") else 70.0
+        inside = ww <= top_of_data
         for ax, f in zip(axs, ("A", "B", "C")):
-            ax.plot(ww, getattr(params, f)(ww), label=label)
+            line, = ax.plot(ww[inside], getattr(params, f)(ww[inside]), label=label)
+            ax.plot(ww[~inside], getattr(params, f)(ww[~inside]), ":", color=line.get_color())
     for ax, f in zip(axs, ("A", "B", "C")):
         ax.set_xlabel("complementary work per unit initial volume (MJ/m^3)")
         ax.set_ylabel(f"{f} (MPa)")
         ax.set_ylim(bottom=0)
     axs[0].set_ylim(0, 120)
     axs[0].legend(fontsize=7)
-    fig.suptitle("Cocks-Sinka functions: thesis data, printed set, mpfem campaign (Fig. 7-4)")
+    fig.suptitle("Cocks-Sinka functions: thesis data, printed set, mpfem campaign "
+                 "(Fig. 7-4; dotted: beyond the data)")
     fig.tight_layout()
     png = out_dir / "cocks_sinka_functions.png"
     fig.savefig(png, dpi=110)
