@@ -463,6 +463,13 @@ class StudyResult:
             best = self.recommend(tolerance, key)
             if best is not None and best[key] > 0:
                 ax.loglog([best["wall_s"]], [best[key]], "o", ms=14, mfc="none", mec="red", label="recommended")
+        from matplotlib.ticker import FuncFormatter, LogLocator
+
+        plain = FuncFormatter(lambda v, _: f"{v:g}")
+        for axis in (ax.xaxis, ax.yaxis):  # labels at 1, 2, 5 x 10^k: readable on short log ranges
+            axis.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0)))
+            axis.set_major_formatter(plain)
+            axis.set_minor_formatter(plain)
         ax.set_xlabel("wall time (s)")
         ax.set_ylabel(f"relative error of {self.quantity}" + (" (vs extrapolated)" if key != "error" else ""))
         ax.set_title(title or f"{self.quantity}: error against run time (reference: {self.reference})", fontsize=9)
