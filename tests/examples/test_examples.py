@@ -97,6 +97,16 @@ def test_ch7_constitutive_law(tmp_path):
     assert all(Path(p).is_file() for p in fig["plots"])
 
 
+def test_ch7_without_the_thesis_data_skips_that_part(tmp_path, monkeypatch, capsys):
+    """No shared data file: a printed note, no thesis checks, the campaign part still checked."""
+    module = _load("ch7_constitutive_law")
+    monkeypatch.setattr(module, "shared_data_file", lambda *a, **k: None)
+    fig = module.main(quick=True, out_dir=tmp_path)
+    assert "not found" in capsys.readouterr().out
+    assert fig["thesis_data"] is None and "thesis_fit" not in fig["checks"]
+    assert fig["all_ok"] and fig["campaign_rms"] < 0.10
+
+
 def test_shared_data_is_found_by_environment_and_skipped_when_absent(tmp_path, monkeypatch):
     sys.path.insert(0, str(EXAMPLES))
     import _common
