@@ -461,3 +461,18 @@ def min_increment(elem_dt):
             best = d
             where = e
     return best, where, -1
+
+
+@nb.njit(cache=True)
+def on_step_kinetic_energy(mass, v, force, inv_mass, half_dt):
+    """ALLKE = sum_a m_a |v_a + dt/2 f_a / m_a|^2 / 2 (mJ) with the on-step velocity; serial, so
+    the sum has the same bits on any thread count (and no BLAS call: an np.dot here waits on
+    BLAS threads for milliseconds on a busy machine)."""
+    ke = 0.0
+    for a in range(v.shape[0]):
+        s = 0.0
+        for i in range(3):
+            w = v[a, i] + half_dt * force[a, i] * inv_mass[a]
+            s += w * w
+        ke += mass[a] * s
+    return 0.5 * ke

@@ -26,7 +26,7 @@ import numpy as np
 from mpfem.errors import InputError, InstabilityError
 from mpfem.solver import _kernels as K
 from mpfem.solver.model import Model, State, new_state
-from mpfem.solver.terms import InternalForce, kinetic_energy
+from mpfem.solver.terms import InternalForce
 
 ENERGY_KEYS = ("ALLKE", "ALLIE", "ALLPD", "ALLVD", "ALLWK", "ALLCE", "ALLFD", "ETOTAL")
 
@@ -447,8 +447,7 @@ class _History:
     def energies(self, state: State) -> dict[str, float]:
         """Energies at t; the on-step velocity is v(t) = v(t - dt/2) + dt/2 f(t) / m."""
         model = self.model
-        v_on = state.v + (0.5 * state.dt) * state.force * model.inv_mass[:, None]
-        ke = kinetic_energy(model.mass, v_on)
+        ke = K.on_step_kinetic_energy(model.mass, state.v, state.force, model.inv_mass, 0.5 * state.dt)
         vd = float(state.w_visc.sum())
         ie = float(state.w_int.sum()) - vd
         pd = sum(float(sv[:, 7].sum()) for sv in state.statevars if sv is not None)

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 from typing import Protocol
 
-import numpy as np
 
 from mpfem.solver import _kernels as K
 from mpfem.solver.model import Model, State
@@ -75,7 +74,3 @@ class InternalForce:
     def stable_dt(self, state: State) -> tuple[float, int, int]:
         """(smallest element increment, its element, first invalid element or -1)."""
         return K.min_increment(state.elem_dt)
-
-
-def kinetic_energy(mass: np.ndarray, v: np.ndarray) -> float:
-    return 0.5 * float(np.dot(mass, np.einsum("ij,ij->i", v, v)))
