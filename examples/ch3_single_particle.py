@@ -13,9 +13,9 @@
 
 Checks: calibrated E within 5 % of the truth; σy within 3 % of eq. 3-6 at the true break force;
 the elastic FE force within 5 % of Hertz with the finite-sphere term; the elastic–plastic curve
-softer than the elastic one; first yield in the FE run within a factor 2 of the Hertz estimate
-(about 0.015 mm, the thesis's "some elements reached the yield stress when the displacement reached
-0.015 mm").
+softer than the elastic one; first yield in the FE run (plastic dissipation above zero) within a
+factor 2 of the Hertz estimate, 0.0043 mm of platen approach (von Mises on the axis reaches σy at
+p0 = σy / 0.63 for ν = 0.35; the thesis reports first yield at 0.015 mm).
 
 Run: ``python examples/ch3_single_particle.py`` (``MPFEM_EXAMPLES_QUICK=1`` for the coarse
 mesh); plots in ``mpfem-out/ch3_single_particle/``.

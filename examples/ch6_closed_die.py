@@ -16,7 +16,8 @@ printed.
 Checks: the target relative density is reached (0.85, quick 0.55); energy balance error < 2 %;
 no inverted element (minimum quality > 0); the axial stress rises with density; lateral stress
 below axial; field files written; full mode also quasi-static (ALLKE/ALLIE < 5 % over the
-second half). Quick mode runs about 40 s on two busy cores, full mode about 5 minutes.
+second half). Measured on two busy cores: quick about 20 s (5 239 steps), full about 95 s
+(17 031 steps).
 """
 
 from __future__ import annotations
