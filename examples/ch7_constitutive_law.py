@@ -36,8 +36,7 @@ from _common import Report, pyplot, run_main, shared_data_file  # noqa: E402
 NAME = "ch7_constitutive_law"
 THESIS_PATH_NAMES = ("SR -1/6", "closed-die", "SR 1/6", "SR 1/3", "SR 1/2", "SR 2/3", "iso")
 #: Coarse granules in quick mode (icosphere level 1, 80 facets, ~80 tets each: ~2 s per path);
-#: with three paths only, each level has three points and the free ellipse (A, B, C) passes through
-#: them exactly, so the eight-parameter fit degenerates (RMS 0 with A ~ 1e6 MPa): use all seven.
+#: all seven paths, so that each contour has more points than a free ellipse has parameters.
 CAMPAIGN = {
     True: {"n": 8, "subdivisions": 1, "paths": THESIS_PATH_NAMES, "to_density": 0.8},
     False: {"n": 12, "subdivisions": 2, "paths": THESIS_PATH_NAMES, "to_density": 0.85},
@@ -163,8 +162,8 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     cfree, cfree_rep, bounded = candidates[best]
     clevels = [lf for lf in fit_cocks_sinka_levels(cdata) if max(lf.A, lf.B) < BOUND_FACTOR * smax]
     if any(not v[2] for v in candidates.values()):
-        rep.info("note: a contour whose points share nearly one T_h is fitted to RMS ~0 by an ellipse of huge A "
-                 "centred near -A (a vertical line); the bounded minimum is the physical one (per-level free "
+        rep.info("note: the relative radial error tends to 0 for any data as A = C -> infinity with B >> sqrt(A) "
+                 "(ellipses through the origin, ever larger); the bounded minimum is the physical one (per-level free "
                  f"ellipses: {len(clevels)} of {len(np.unique(cdata.level))} bounded, only those are plotted)")
     rep.check("campaign_fit", cfree_rep.rms_radial_error < TOL["campaign_rms"] and bounded,
               f"campaign fit ({best}): RMS radial error {100 * cfree_rep.rms_radial_error:.2f} % "
