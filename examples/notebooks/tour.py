@@ -103,8 +103,8 @@ tour["table_rows"] = len(rows)
 # ## 5. The Cocks–Sinka ellipse (thesis ch. 7.2)
 # ψ = (T_e/B)² + ((T_h − C)/A)² − 1 with A, B, C functions of the complementary work. Three
 # paths give three points per contour, as many as a free ellipse has parameters, so the fit is
-# started from the thesis's printed set (the default start can run off to a degenerate ellipse
-# of huge A through such data).
+# started from the thesis's printed set: the relative radial error also tends to zero for ever
+# larger ellipses through the origin (A = C -> infinity), and the default start can run off there.
 
 # %%
 from mpfem.fit import THESIS_PARAMETERS, fit_cocks_sinka, load_cocks_sinka_data
