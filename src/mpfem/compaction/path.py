@@ -86,6 +86,15 @@ class StrainPathMotion:
     def strain(self, t: float) -> float:
         return self.strain_final * smooth_step(t / self.duration)
 
+    def peak_velocity(self) -> np.ndarray:
+        """A bound on the wall's velocity (mm/s): L0 max(1, e^E) |E_final| 1.875 / T."""
+        from mpfem.contact.walls import SMOOTH_STEP_PEAK
+
+        v = np.zeros(3)
+        v[self.axis] = (self.length0 * max(1.0, math.exp(self.strain_final)) * abs(self.strain_final)
+                        * SMOOTH_STEP_PEAK / self.duration)
+        return v
+
     def displacement(self, t: float) -> np.ndarray:
         d = np.zeros(3)
         d[self.axis] = self.length0 * math.expm1(self.strain(t))

@@ -18,13 +18,14 @@ docs/contact.md. Taking the smaller of the two sides keeps the spring local: a n
 mesh is never tied to a coarse facet's stiff spring, and the stable increment has the local
 bound (``Model.penalty_stable_increment``)
 
-    omega_s^2 = (2 / dt_s)^2 + 4 k_s / m_s,     dt_c = min_s 2 / omega_s
+    omega_s^2 = (2 / dt_s)^2 + ROW_SUM_FACTOR k_s / m_s,     dt_c = min_s 2 / omega_s
 
-dt_s the smallest element increment around node s: 4 k_s is a Gershgorin bound of the
-penalty springs on s's row of the stiffness: as a slave node its row sums to 2 k <= 2 k_s
+dt_s the smallest element increment around node s: ROW_SUM_FACTOR k_s is a Gershgorin bound of
+the penalty springs on s's row of the stiffness: as a slave node its row sums to 2 k <= 2 k_s
 (k on itself, k w_i on the facet's nodes); as a master node it carries the springs of the other
-side's slave nodes, again about 2 k_s for similar meshes (for a finer other side, that side's
-own bound is the larger).
+side's slave nodes, about 2 k_s per neighbouring part for similar meshes (for a finer other
+side, that side's own bound is the larger). A node where three particles meet (common in a
+compacted packing) is master for two of them: 2 + 2 x 2 = 6.
 
 Energies: ALLCE the stored penalty energy of the active pairs (normal + elastic stick),
 ALLFD the cumulative friction dissipation (>= 0, non-decreasing).
@@ -48,6 +49,11 @@ DEFAULT_PENALTY_SCALE = 10.0
 #: Default skin as a fraction of the median surface-triangle edge: candidate boxes grow by the
 #: skin and the list is rebuilt after a node moved skin / 2 (docs/contact.md has the trade-off).
 DEFAULT_SKIN_FRACTION = 0.3
+
+#: Row-sum bound of the contact springs on a node, in units of its own spring k_s (see the module
+#: docstring): its slave spring (2) and the springs of two neighbouring parts it is master for (4).
+#: With 4 (one neighbour) the 8-granule closed-die test cell became unstable at step 1250.
+ROW_SUM_FACTOR = 6.0
 
 
 class ParticleContact:
@@ -158,14 +164,13 @@ class ParticleContact:
 
     # -- Term protocol --------------------------------------------------------------------------
     def stable_dt(self, model) -> float:
-        # a slave node's row of the penalty stiffness sums to <= 4 k_s (module docstring)
         return model.penalty_stable_increment(*self.penalty_springs(model))
 
     def penalty_springs(self, model) -> tuple[np.ndarray, np.ndarray]:
-        """(slave nodes, 4 k_s): the row-sum bound of the contact springs on each node, which the
+        """(slave nodes, ROW_SUM_FACTOR k_s): the row-sum bound of the contact springs on each node, which the
         solver adds to the walls' springs on the same node (a granule touching a wall and a
         neighbour at once)."""
-        return self.slaves, 4.0 * self.k_node
+        return self.slaves, ROW_SUM_FACTOR * self.k_node
 
     def apply(self, model, state) -> None:
         if self.slaves.size == 0:

@@ -33,6 +33,13 @@ from mpfem.errors import InputError
 DEFAULT_WALL_PENALTY_SCALE = 3.0
 
 AMPLITUDES = ("smooth", "linear")
+#: A moving wall may advance at most this fraction of the smallest surface-element altitude per
+#: increment: a wall that crosses much of an element in one step engages its penalty a step late
+#: and loses energy (an impact at 0.8 c_d lost 10 % at the element limit). Quasi-static walls
+#: (< 1 % of c_d) are never limited by it.
+WALL_TRAVEL_FRACTION = 0.2
+#: Peak speed of the smooth step over its mean speed: max d/dr (10 r^3 - 15 r^4 + 6 r^5).
+SMOOTH_STEP_PEAK = 1.875
 
 
 def smooth_step(r: float) -> float:
@@ -50,6 +57,15 @@ class WallMotion:
     total: float = 0.0
     amplitude: str = "smooth"
     duration: float = 1.0
+
+    def peak_velocity(self) -> np.ndarray:
+        """Largest velocity vector of the motion (mm/s)."""
+        if self.velocity is not None:
+            return np.asarray(self.velocity, dtype=np.float64)
+        if self.direction is None:
+            return np.zeros(3)
+        peak = SMOOTH_STEP_PEAK if self.amplitude == "smooth" else 1.0
+        return self.direction * (peak * self.total / self.duration)
 
     def displacement(self, t: float) -> np.ndarray:
         if self.velocity is not None:
@@ -126,6 +142,21 @@ class RigidWall:
     def penalty_springs(self, model) -> tuple[np.ndarray, np.ndarray]:
         """(nodes, k): the spring each node may carry, which the solver sums over all terms."""
         return self.nodes, self.k
+
+    def increment_bound(self, model) -> float:
+        """Largest increment (s) at which the wall advances at most WALL_TRAVEL_FRACTION of the
+        smallest altitude of the surface elements it sees (math.inf for a fixed wall)."""
+        peak = getattr(self.motion, "peak_velocity", None)
+        speed = abs(float(np.dot(peak(), self.normal))) if peak is not None else 0.0
+        if speed == 0.0 or self.nodes.size == 0:
+            return math.inf
+        owners = model.surface_owner[np.isin(model.surface_triangles, self.nodes).any(axis=1)]
+        p = model.X[model.tets[owners]]
+        faces = ((1, 2, 3), (0, 3, 2), (0, 1, 3), (0, 2, 1))
+        area = np.stack([np.linalg.norm(np.cross(p[:, j] - p[:, i], p[:, k] - p[:, i]), axis=1) / 2
+                         for i, j, k in faces], axis=1).max(axis=1)
+        altitude = float(np.min(3.0 * model.volume0[owners] / area))
+        return WALL_TRAVEL_FRACTION * altitude / speed
 
     def position(self, t: float) -> np.ndarray:
         return self.point0 + self.motion.displacement(t)

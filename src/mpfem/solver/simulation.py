@@ -320,7 +320,13 @@ class Simulation:
     def _fail(self, state, e, what, hist, warnings):
         part = self.model.parts[int(self.model.elem_part[e])]
         where = f"element {e - part.elem_start} of part {part.name!r} (global element {e})"
-        self._raise(state, what, where, self._dt_cause(), hist, warnings)
+        if getattr(self, "_dt_ratio", 0.0) > 1.0:
+            cause = self._dt_cause()
+        else:
+            cause = ("the element turned inside out: the deformation is too large for this mesh at this "
+                     "increment (mpfem does not remesh during a run); lower dt_safety (e.g. 0.5), load more "
+                     "slowly, lower the friction, or mesh the part finer where it is squeezed")
+        self._raise(state, what, where, cause, hist, warnings)
 
     def _raise(self, state, what, where, cause, hist, warnings):
         output = None
@@ -405,18 +411,33 @@ def penalty_increment(model: Model, terms) -> float:
 
     Terms with ``penalty_springs(model) -> (nodes, k)`` have their springs summed per node
     first, so a node that touches two walls (an edge of the cell) or a wall and a particle is
-    bounded by omega^2 = (2 / dt_a)^2 + sum k / m_a; terms without it give their own
-    ``stable_dt``.
+    bounded by omega^2 = (2 / dt_a)^2 + sum k / m_a; planes with parallel normals count once per
+    node (the larger spring), since a node cannot touch both; terms without springs give their
+    own ``stable_dt``. Moving walls add their ``increment_bound`` (travel per increment).
     """
     k_row = np.zeros(model.n_nodes)
+    planes: dict[tuple, np.ndarray] = {}
     bounds = [math.inf]
     for term in terms:
         springs = getattr(term, "penalty_springs", None)
         if springs is None:
             bounds.append(term.stable_dt(model))
             continue
+        bound = getattr(term, "increment_bound", None)
+        if bound is not None:
+            bounds.append(bound(model))
         nodes, k = springs(model)
-        np.add.at(k_row, nodes, k)
+        normal = getattr(term, "normal", None)
+        if normal is None:
+            np.add.at(k_row, nodes, k)
+            continue
+        # a node touches at most one of two parallel planes (opposite walls of a cell, two
+        # platens): take the larger spring per node within each family of parallel planes
+        axis = tuple(np.round(normal * np.sign(normal[np.argmax(np.abs(normal))]), 9))
+        family = planes.setdefault(axis, np.zeros(model.n_nodes))
+        np.maximum.at(family, nodes, k)
+    for family in planes.values():
+        k_row += family
     nodes = np.flatnonzero(k_row)
     bounds.append(model.penalty_stable_increment(nodes, k_row[nodes]))
     return min(bounds)

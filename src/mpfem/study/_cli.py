@@ -44,7 +44,7 @@ def _verify(args) -> int:
     else:
         from mpfem.contact.verify import hertz_pair_rows
 
-        rows = hertz_pair_rows(sizes) if sizes else hertz_pair_rows()
+        rows = hertz_pair_rows(sizes, duration=args.duration) if sizes else hertz_pair_rows(duration=args.duration)
     if args.json:
         print(json.dumps(rows, default=float))
         return 0
