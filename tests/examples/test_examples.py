@@ -12,6 +12,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 NOTEBOOK = EXAMPLES / "notebooks" / "tour.ipynb"
@@ -148,3 +150,33 @@ def test_tour_script_is_the_notebook():
     for code in _code_cells(NOTEBOOK):
         assert code.strip() in script
     assert script.count("# %%\n") == len(_code_cells(NOTEBOOK))
+
+
+@pytest.mark.xfail(strict=True, reason="library: the relative radial error tends to 0 for ever larger ellipses "
+                   "through the origin (A = C -> inf, B >> sqrt(A)); fit_cocks_sinka's default start runs off there "
+                   "on this table (ch7 full mode, 12 granules, solver before 9ecc052) and reports success; "
+                   "docs/examples.md")
+def test_cocks_sinka_default_start_stays_bounded_on_a_campaign_table():
+    from mpfem.fit import fit_cocks_sinka, load_cocks_sinka_data
+
+    data = load_cocks_sinka_data(Path(__file__).parent / "data" / "campaign_cwd_table_degenerate.csv")
+    params, report = fit_cocks_sinka(data)
+    top = float(data.cwd.max())
+    scale = float(max(data.T_h.max(), data.T_e.max()))
+    assert params.A(top) < 5 * scale and params.B(top) < 5 * scale  # measured: A = 1.2e6 MPa, RMS r 4e-6
+
+
+def test_radial_error_vanishes_for_huge_ellipses_through_the_origin():
+    """The degeneracy the xfail above runs into, on the thesis data: a1 = c1 = K, b1 = K^1.5 gives
+    RMS radial error ~ 4/K (4 % at K = 100, 4e-4 at 1e4), below the 1.43 % of the real fit."""
+    sys.path.insert(0, str(EXAMPLES))
+    import _common
+    from mpfem.fit import CocksSinkaParameters, evaluate_cocks_sinka, load_cocks_sinka_data
+
+    csv = _common.shared_data_file()
+    if csv is None:
+        pytest.skip("thesis_appendix_kirchhoff.csv not found (MPFEM_SHARED_DATA)")
+    data = load_cocks_sinka_data(csv)
+    rms = [evaluate_cocks_sinka(CocksSinkaParameters(a1=K, a2=0, a3=0, b1=K**1.5, b2=0, b3=0, c1=K, c2=0),
+                                data).rms_radial_error for K in (1e2, 1e4)]
+    assert 0.03 < rms[0] < 0.05 and rms[1] < 1e-3
