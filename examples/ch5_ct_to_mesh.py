@@ -141,6 +141,9 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     axs[0].set_title(f"CT slice z = {k}")
     axs[1].imshow(np.ma.masked_equal(seg.labels[k], 0), cmap="tab20", origin="lower", interpolation="nearest")
     axs[1].set_title("watershed labels")
+    for ax in axs:
+        ax.set_xlabel("x (voxels)")
+        ax.set_ylabel("y (voxels)")
     fig.tight_layout()
     png2 = out_dir / "ct_slice.png"
     fig.savefig(png2, dpi=110)
