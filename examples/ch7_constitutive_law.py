@@ -6,8 +6,9 @@ campaign mpfem runs itself.
    and the printed parameter set is evaluated on the same data. The file is looked for in
    ``$MPFEM_SHARED_DATA`` and in ``../shared/data`` next to the repository; without it this part
    is skipped with a note.
-2. A small campaign: a generated packing (8 coarse granules quick, 12 full) compacted along the 7
-   thesis paths (to relative density 0.8 quick, 0.85 full) with the Table 6-2 particle, the
+2. A campaign: a generated packing of 8 coarse granules (quick) or the embedded 27-granule default
+   packing (full) compacted along the 7 thesis paths (to relative density 0.8 quick, 0.85 full)
+   with the Table 6-2 particle, the
    equal-complementary-work table mpfem writes (``cwd_table.csv``, the Appendix layout) and the
    same fits on it. Its levels are the thesis levels the runs reach, or four levels below the
    smallest final Ω̄ when they reach fewer than three.
@@ -39,7 +40,7 @@ THESIS_PATH_NAMES = ("SR -1/6", "closed-die", "SR 1/6", "SR 1/3", "SR 1/2", "SR 
 #: all seven paths, so that each contour has more points than a free ellipse has parameters.
 CAMPAIGN = {
     True: {"n": 8, "subdivisions": 1, "paths": THESIS_PATH_NAMES, "to_density": 0.8},
-    False: {"n": 12, "subdivisions": 2, "paths": THESIS_PATH_NAMES, "to_density": 0.85},
+    False: {"n": None, "paths": THESIS_PATH_NAMES, "to_density": 0.85},  # None: the embedded default packing
 }
 BOUND_FACTOR = 5.0  # a fitted semi-axis beyond this many times the data's largest stress is degenerate
 CLOSED_DIE_RATIO = 1.2  # thesis §7.2 (Cauchy radial/axial 1/3)
@@ -47,21 +48,26 @@ TOL = {"thesis_rms": 0.05, "printed_rms": 0.20, "constraint": 1e-6, "campaign_rm
 
 
 def run_campaign(out: Path, cfg: dict, rep: Report) -> tuple[Path, dict]:
-    """Generate and mesh the packing, run each path with ``mpfem.compaction.campaign.run_path``
-    (one after the other: the machine is shared), write ``cwd_table.csv`` with ``write_table``."""
+    """Generate and mesh the packing (``cfg["n"]`` granules; None: the embedded default packing), run
+    each path with ``mpfem.compaction.campaign.run_path`` (one after the other: the machine is
+    shared), write ``cwd_table.csv`` with ``write_table``."""
     from mpfem.compaction import CompactionSpec
     from mpfem.compaction.campaign import THESIS_LEVELS, run_path, slug, write_table
     from mpfem.compaction.path import LoadingPath
     from mpfem.io.history import read_history
     from mpfem.mesh.packing import mesh_packing, random_packing
-    from mpfem.mesh.packing_io import write_packing
+    from mpfem.mesh.packing_io import default_packing_path, read_packing, write_packing
 
     t0 = time.perf_counter()
-    g = random_packing(cfg["n"], seed=7, subdivisions=cfg["subdivisions"])
-    packing, _ = mesh_packing(g, workers=1)
-    folder = write_packing(packing, out / "packing")
-    rep.info(f"packing: {cfg['n']} granules, {sum(p.mesh.n_tets for p in packing.particles)} tets, relative density "
-             f"{g.relative_density:.3f} ({time.perf_counter() - t0:.1f} s)")
+    if cfg["n"] is None:
+        folder = default_packing_path()
+        packing = read_packing(folder)
+    else:
+        g = random_packing(cfg["n"], seed=7, subdivisions=cfg["subdivisions"])
+        packing, _ = mesh_packing(g, workers=1)
+        folder = write_packing(packing, out / "packing")
+    rep.info(f"packing: {packing.n_particles} granules, {sum(p.mesh.n_tets for p in packing.particles)} tets, "
+             f"relative density {packing.relative_density:.3f} ({time.perf_counter() - t0:.1f} s)")
     names, runs, final_cwd = [], {}, {}
     for p in cfg["paths"]:
         name = LoadingPath.parse(p).name
