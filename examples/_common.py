@@ -26,12 +26,16 @@ def default_out_dir(name: str) -> Path:
 
 
 def shared_data_file(name: str = THESIS_APPENDIX) -> Path | None:
-    """``$MPFEM_SHARED_DATA/name``, else ``../shared/data/name`` relative to the repository root;
-    None when neither exists."""
+    """``$MPFEM_SHARED_DATA/name``, else ``../shared/data/name`` relative to the repository root,
+    else the copy shipped with mpfem (the thesis table); None when none exists."""
+    from mpfem.post import thesis_appendix_path
+
     candidates = []
     if os.environ.get(SHARED_DATA_ENV):
         candidates.append(Path(os.environ[SHARED_DATA_ENV]) / name)
     candidates.append(REPO_ROOT.parent / "shared" / "data" / name)
+    if name == THESIS_APPENDIX:
+        candidates.append(thesis_appendix_path())
     for c in candidates:
         if c.is_file():
             return c

@@ -152,11 +152,9 @@ def test_tour_script_is_the_notebook():
     assert script.count("# %%\n") == len(_code_cells(NOTEBOOK))
 
 
-@pytest.mark.xfail(strict=True, reason="library: the relative radial error tends to 0 for ever larger ellipses "
-                   "through the origin (A = C -> inf, B >> sqrt(A)); fit_cocks_sinka's default start runs off there "
-                   "on this table (ch7 full mode, 12 granules, solver before 9ecc052) and reports success; "
-                   "docs/examples.md")
 def test_cocks_sinka_default_start_stays_bounded_on_a_campaign_table():
+    """On a small-cell campaign table that used to drive the fit to unbounded ellipses through
+    the origin (A = 1.2e6 MPa, RMS 4e-6), the semi-axes stay within 5x the data's stresses."""
     from mpfem.fit import fit_cocks_sinka, load_cocks_sinka_data
 
     data = load_cocks_sinka_data(Path(__file__).parent / "data" / "campaign_cwd_table_degenerate.csv")
@@ -167,7 +165,7 @@ def test_cocks_sinka_default_start_stays_bounded_on_a_campaign_table():
 
 
 def test_radial_error_vanishes_for_huge_ellipses_through_the_origin():
-    """The degeneracy the xfail above runs into, on the thesis data: a1 = c1 = K, b1 = K^1.5 gives
+    """The degeneracy the bounded fit excludes, on the thesis data: a1 = c1 = K, b1 = K^1.5 gives
     RMS radial error ~ 4/K (4 % at K = 100, 4e-4 at 1e4), below the 1.43 % of the real fit."""
     sys.path.insert(0, str(EXAMPLES))
     import _common

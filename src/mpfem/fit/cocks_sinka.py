@@ -72,6 +72,11 @@ OUTLIER_MIN_RADIAL_ERROR = 0.01
 MAD_NORMAL_CONSISTENCY = 0.6745
 #: Smallest A or B (MPa) the residual accepts; a function at or below it makes the fit reject the step.
 MIN_SEMI_AXIS = 1e-12
+#: Semi-axes above this multiple of the largest stress in the data are rejected by the global fit:
+#: the radial error tends to zero for ellipses that grow without bound through the origin
+#: (a1 = c1 = K, b1 = K^1.5 gives RMS ~ 4/K on the thesis data), a meaningless "perfect" fit that
+#: least squares otherwise reaches from some starts (seen on small-cell campaign tables).
+MAX_SEMI_AXIS_FACTOR = 5.0
 #: Residual returned for a trial step that makes A or B non-positive somewhere (rejects the step).
 REJECT_RESIDUAL = 1e6
 #: Smallest scale (in the parameters' own units) the optimiser uses for a parameter near zero.
@@ -747,6 +752,26 @@ _BOUNDS = {"a1": (0.0, np.inf), "a2": (0.0, np.inf), "a3": (0.0, np.inf),
            "c1": (0.0, np.inf), "c2": (0.0, np.inf)}
 
 
+#: Generic start of the global fit (used when the per-level start is itself unbounded): A and B
+#: reach this fraction of the largest stress at the highest work level, C a smaller one.
+GENERIC_START_AXIS = 0.5
+GENERIC_START_CENTRE = 0.3
+
+
+def _bounded(p: CocksSinkaParameters, w: np.ndarray, cap: float) -> bool:
+    A, B = p.A(w), p.B(w)
+    return bool(np.all(np.isfinite(A)) and np.all(np.isfinite(B)) and np.max(A) <= cap and np.max(B) <= cap)
+
+
+def _generic_start(w: np.ndarray, scale: float) -> CocksSinkaParameters:
+    """Semi-axes growing like sqrt(Omega) to GENERIC_START_AXIS * scale at the top level."""
+    root = float(np.sqrt(np.max(w)))
+    tiny = PARAMETER_SCALE_FLOOR
+    return CocksSinkaParameters(a1=GENERIC_START_AXIS * scale / root, a2=tiny, a3=tiny,
+                                b1=GENERIC_START_AXIS * scale / root, b2=tiny, b3=tiny,
+                                c1=GENERIC_START_CENTRE * scale / root, c2=tiny)
+
+
 def fit_cocks_sinka(data: CocksSinkaData, closed_die_ratio: float | None = None,
                     b_asymptote: float | None = None, initial: CocksSinkaParameters | None = None,
                     residual: str = "radial", centre_nonnegative: bool = True
@@ -774,7 +799,9 @@ def fit_cocks_sinka(data: CocksSinkaData, closed_die_ratio: float | None = None,
         for every per-level ellipse of the thesis data. Without it, a constrained fit can drift
         to ellipses centred far in tension that touch the data only with their compressive end.
 
-    Bounds: a1, a2, a3, b1, b2, b3 ≥ 0 (growing, saturating semi-axes, no pole at Ω̄ > 0).
+    Bounds: a1, a2, a3, b1, b2, b3 ≥ 0 (growing, saturating semi-axes, no pole at Ω̄ > 0);
+    semi-axes A, B at the data's work levels at most ``MAX_SEMI_AXIS_FACTOR`` times the largest
+    stress in the data (excludes the degenerate unbounded ellipses through the origin).
 
     Returns
     -------
@@ -791,6 +818,9 @@ def fit_cocks_sinka(data: CocksSinkaData, closed_die_ratio: float | None = None,
         raise InputError("closed-die-ratio", f"{closed_die_ratio!r} is not positive",
                          "give the initial Kirchhoff T_e/T_h of closed-die compaction, e.g. 1.2")
     p0 = initial_parameters(data) if initial is None else initial
+    scale = float(max(np.max(np.abs(data.T_h)), np.max(np.abs(data.T_e))))
+    if initial is None and not _bounded(p0, data.cwd, MAX_SEMI_AXIS_FACTOR * scale):
+        p0 = _generic_start(data.cwd, scale)
     start = p0.as_dict()
     free = list(PARAMETER_NAMES)
     if b_asymptote is not None:
@@ -817,11 +847,12 @@ def fit_cocks_sinka(data: CocksSinkaData, closed_die_ratio: float | None = None,
     upper = np.array([bounds.get(n, (0.0, np.inf))[1] for n in free])
     x0 = np.clip(np.array([start[n] for n in free], dtype=float), lower, upper)
     w, te, th = data.cwd, data.T_e, data.T_h
+    axis_cap = MAX_SEMI_AXIS_FACTOR * scale
 
     def fun(x):
         p = unpack(x)
         A, B = p.A(w), p.B(w)
-        if np.any(A <= MIN_SEMI_AXIS) or np.any(B <= MIN_SEMI_AXIS):
+        if np.any(A <= MIN_SEMI_AXIS) or np.any(B <= MIN_SEMI_AXIS) or np.any(A > axis_cap) or np.any(B > axis_cap):
             return np.full(w.size, REJECT_RESIDUAL)
         return res_fn(A, B, p.C(w), te, th)
 
