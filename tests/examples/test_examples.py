@@ -109,13 +109,18 @@ def test_ch7_without_the_thesis_data_skips_that_part(tmp_path, monkeypatch, caps
     assert fig["all_ok"] and fig["campaign_rms"] < 0.10
 
 
-def test_shared_data_is_found_by_environment_and_skipped_when_absent(tmp_path, monkeypatch):
+def test_shared_data_is_found_by_environment_then_shared_folder_then_shipped_copy(tmp_path, monkeypatch):
+    """Lookup order: $MPFEM_SHARED_DATA, ../shared/data, the copy shipped with mpfem (thesis
+    table only); another file that is nowhere is None."""
     sys.path.insert(0, str(EXAMPLES))
     import _common
 
+    from mpfem.post import thesis_appendix_path
+
     monkeypatch.setattr(_common, "REPO_ROOT", tmp_path / "repo")
     monkeypatch.delenv(_common.SHARED_DATA_ENV, raising=False)
-    assert _common.shared_data_file() is None
+    assert _common.shared_data_file() == thesis_appendix_path()
+    assert _common.shared_data_file("other.csv") is None
     (tmp_path / "data").mkdir()
     (tmp_path / "data" / _common.THESIS_APPENDIX).write_text("cwd,T_ke,T_kh\n")
     monkeypatch.setenv(_common.SHARED_DATA_ENV, str(tmp_path / "data"))
