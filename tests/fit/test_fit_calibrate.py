@@ -151,3 +151,19 @@ def test_nan_samples_are_an_input_error_not_silently_dropped():
     f[7] = np.nan
     with pytest.raises(InputError, match="index 7"):
         fit_hertz(d, f, R, NU)
+
+
+def test_finite_sphere_fit_recovers_E_where_half_space_hertz_overestimates_it():
+    """A platen curve of the finite-sphere law (the one the FE platen test follows, 17 % stiffer
+    than half-space Hertz at a/R = 0.25) with 1 % noise: fit_hertz(finite_sphere=True) recovers
+    E within 1 %; the half-space fit of the same curve is biased high by more than 10 %."""
+    from mpfem.fit.calibrate import finite_sphere_platen_force, fit_hertz
+
+    R, E, nu = 0.45, 1500.0, 0.35
+    d = np.linspace(0.0, 2 * (0.25 * R) ** 2 / R, 200)[1:]  # total approach up to a/R = 0.25
+    f = finite_sphere_platen_force(d, R, E, nu)
+    f = f * (1.0 + 0.01 * np.random.default_rng(3).standard_normal(f.size))
+    finite = fit_hertz(d, f, R, nu, finite_sphere=True)
+    half = fit_hertz(d, f, R, nu)
+    assert finite.E == pytest.approx(E, rel=0.01)
+    assert half.E > 1.10 * E

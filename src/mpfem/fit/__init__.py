@@ -24,6 +24,8 @@ _WHERE = {
     "find_break": "calibrate",
     "fit_compliance": "calibrate",
     "fit_hertz": "calibrate",
+    "finite_sphere_platen_force": "calibrate",
+    "platen_centre_compliance": "calibrate",
     "hertz_approach": "calibrate",
     "hertz_contact_radius": "calibrate",
     "hertz_force": "calibrate",

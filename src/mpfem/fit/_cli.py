@@ -33,6 +33,8 @@ def register(subparsers) -> None:
     h.add_argument("--branch", choices=("all", "loading", "unloading"), default="all",
                    help="part of a load-unload curve to fit, split at the maximum force (default all)")
     h.add_argument("--fit-offset", action="store_true", help="also fit the zero of the displacement")
+    h.add_argument("--finite-sphere", action="store_true",
+                   help="fit the finite-sphere platen law instead of half-space Hertz (less bias at a/R > 0.1)")
     h.add_argument("--compliance", metavar="FRAME.csv", help="punch-against-punch curve: fit and subtract "
                    "the machine compliance first (same column names)")
     h.set_defaults(func=_hertz)
@@ -127,7 +129,7 @@ def _hertz(args) -> int:
         except ValueError:
             raise InputError("--window", f"cannot read {args.window!r}", "write FMIN,FMAX in N, e.g. 1,9") from None
     res = fit_hertz(d, f, args.radius, args.nu, force_window=window, branch=args.branch,
-                    fit_offset=args.fit_offset)
+                    fit_offset=args.fit_offset, finite_sphere=args.finite_sphere)
     out = res.to_dict()
     if curve is not None:
         out["compliance"] = curve.to_dict()

@@ -41,6 +41,38 @@ def effective_modulus(E: float, nu: float) -> float:
     return E / (1.0 - nu * nu)
 
 
+def platen_centre_compliance(radius: float, E: float, nu: float) -> float:
+    """c (mm/N) of a finite sphere between two platens: delta = delta_H(F) - c F per contact.
+
+    Hertz's approach is measured from points far away in a half-space; in the sphere the
+    reference is the centre (R from the contact) and the other platen's load sits at 2R. The
+    Boussinesq far field on the axis, u(z) = F (1 + nu)(3 - 2 nu) / (2 pi E z), pushes the
+    contact back by u(2R) while the centre stays put: c = (1 + nu)(3 - 2 nu) / (4 pi E R).
+    First order in a/R: 17 % in force at a/R = 0.25 for MCC (verified by the FE platen test).
+    """
+    return (1.0 + nu) * (3.0 - 2.0 * nu) / (4.0 * np.pi * E * radius)
+
+
+#: Newton iterations of the finite-sphere platen force (quadratic convergence from the Hertz
+#: force; 30 is far more than the ~6 needed to round-off).
+FINITE_SPHERE_NEWTON_ITERATIONS = 30
+
+
+def finite_sphere_platen_force(approach, radius: float, E: float, nu: float) -> np.ndarray:
+    """Force (N) on a sphere between two platens at total platen approach ``approach`` = 2 delta
+    (mm): solves delta = (9 F^2 / (16 R E*^2))^(1/3) - c F on its rising branch (Newton from the
+    half-space Hertz force, which is a lower bound)."""
+    d = 0.5 * np.clip(np.asarray(approach, dtype=np.float64), 0.0, None)
+    Es = effective_modulus(E, nu)
+    c = platen_centre_compliance(radius, E, nu)
+    F = 4.0 / 3.0 * Es * np.sqrt(radius) * d**HERTZ_EXPONENT
+    for _ in range(FINITE_SPHERE_NEWTON_ITERATIONS):
+        dh = (9.0 * F * F / (16.0 * radius * Es * Es)) ** (1.0 / 3.0)
+        slope = 2.0 / 3.0 * dh / np.maximum(F, np.finfo(float).tiny) - c
+        F = np.where(d > 0, F - (dh - c * F - d) / slope, 0.0)
+    return F
+
+
 def _check_elastic(E, nu):
     if not (np.isfinite(E) and E > 0):
         raise InputError("E", f"{E!r} is not a positive Young's modulus", "give E in MPa")
@@ -147,7 +179,7 @@ def select_branch(displacement, force, branch: str = "all") -> tuple[np.ndarray,
 
 
 def fit_hertz(displacement, force, radius: float, nu: float, force_window=None,
-              branch: str = "all", fit_offset: bool = False) -> HertzFit:
+              branch: str = "all", fit_offset: bool = False, finite_sphere: bool = False) -> HertzFit:
     """Fit Young's modulus to an elastic force–displacement curve by Hertz (thesis §3.2.1).
 
     Parameters
@@ -167,6 +199,11 @@ def fit_hertz(displacement, force, radius: float, nu: float, force_window=None,
     fit_offset : bool
         Also fit the zero of the approach, F = (4/3) E* √R ((d − d0)/2)^(3/2): for unloading
         curves with a residual (plastic) displacement, or an uncertain contact point.
+    finite_sphere : bool
+        Fit with the finite-sphere platen law (:func:`finite_sphere_platen_force`) instead of
+        half-space Hertz. Half-space Hertz overestimates E of a real sphere between platens by
+        ~15–20 % when the fit reaches a/R ~ 0.2 (the sphere's centre is only R from the contact).
+        Not combined with ``fit_offset``.
 
     Returns
     -------
@@ -190,6 +227,30 @@ def fit_hertz(displacement, force, radius: float, nu: float, force_window=None,
                          f"{window[1]:.4g} N", "widen the window or give a denser curve")
     d, f = d[sel], f[sel]
     c = 4.0 / 3.0 * np.sqrt(radius) * 0.5**HERTZ_EXPONENT  # F = E* c (d - d0)^1.5
+
+    if finite_sphere:
+        if fit_offset:
+            raise InputError("finite_sphere", "cannot be combined with fit_offset",
+                             "correct the zero of the displacement first")
+        from scipy.optimize import least_squares
+
+        scale = 1.0 - nu * nu
+        g = c * np.clip(d, 0.0, None) ** HERTZ_EXPONENT
+        E_half = float(g @ f / (g @ g)) * scale  # half-space estimate: an upper bound, the start
+
+        def model(p):
+            return finite_sphere_platen_force(d, radius, p[0], nu)
+
+        sol = least_squares(lambda p: model(p) - f, [E_half], x_scale=[E_half])
+        E = float(sol.x[0])
+        res = f - model(sol.x)
+        dof = max(f.size - 1, 1)
+        E_std = float(np.sqrt(np.linalg.pinv(sol.jac.T @ sol.jac)[0, 0] * (res @ res) / dof))
+        ss_tot = float(np.sum((f - f.mean()) ** 2))
+        return HertzFit(E=E, E_std=E_std, E_star=E / scale, r2=1.0 - float(res @ res) / ss_tot if ss_tot > 0
+                        else float("nan"), window=window, n_points=int(f.size), offset=0.0, offset_std=0.0,
+                        residual_rms=float(np.sqrt(np.mean(res**2))), branch=branch, radius=float(radius),
+                        nu=float(nu))
 
     if not fit_offset:
         if np.any(d <= 0):

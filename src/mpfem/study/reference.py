@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mpfem.fit.calibrate import platen_centre_compliance  # noqa: F401  (the finite-sphere term, re-exported)
+
 
 def plane_strain_modulus(E: float, nu: float) -> float:
     return E / (1.0 - nu * nu)
@@ -36,21 +38,6 @@ def hertz_approach_for_radius_ratio(ratio: float, radius: float, rigid_partner: 
     """Approach (mm) at which a / R reaches ``ratio``: delta = (ratio R)^2 / R_eff."""
     R_eff = radius if rigid_partner else radius / 2.0
     return (ratio * radius) ** 2 / R_eff
-
-
-def platen_centre_compliance(radius: float, E: float, nu: float) -> float:
-    """c (mm/N) of the finite sphere between two platens: delta_wall = delta_H(N) - c N.
-
-    Hertz's approach delta_H is measured from points far away in a half-space. In a sphere the
-    reference is the centre, at distance R from the contact, and the second contact load sits at
-    2R. Superpose the Boussinesq far field of the two loads on the axis,
-    u(z) = N (1 + nu)(3 - 2 nu) / (2 pi E z) towards the far side at depth z: the contact moves
-    by delta_H (own load) minus u(2R) (the other load pushes it back); the centre moves by
-    u(R) - u(R) = 0. So delta_wall = delta_H - u(2R), c = (1 + nu)(3 - 2 nu) / (4 pi E R). The term is first order in a/R: it stiffens the
-    force-approach curve by about 4 % at a/R = 0.1 and 17 % at a/R = 0.25 for MCC. The sphere's
-    free surface, neglected here, changes c at second order.
-    """
-    return (1.0 + nu) * (3.0 - 2.0 * nu) / (4.0 * np.pi * E * radius)
 
 
 def platen_sphere_force(delta, radius: float, E: float, nu: float):
