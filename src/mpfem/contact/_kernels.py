@@ -70,6 +70,18 @@ from numba import prange
 
 
 @nb.njit(cache=True, inline="always")
+def coulomb_return(tx, ty, tz, limit, k):
+    """Coulomb return map of an elastic-stick tangential force: the trial force (tx, ty, tz)
+    (N) is kept if |t| <= limit (stick), else scaled back to the limit (slip); returns the force
+    and the dissipation of the slip, limit (|t| - limit) / k (mJ), k the tangential stiffness."""
+    tmag = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if tmag <= limit:
+        return tx, ty, tz, 0.0
+    s = limit / tmag
+    return tx * s, ty * s, tz * s, limit * (tmag - limit) / k
+
+
+@nb.njit(cache=True, inline="always")
 def closest_point(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     """Closest point of triangle abc to p: returns (wa, wb, wc, region)."""
     abx = bx - ax
@@ -305,19 +317,12 @@ def pairs_coulomb(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, tr
         tx = ox - k * dux
         ty = oy - k * duy
         tz = oz - k * duz
-        tmag = math.sqrt(tx * tx + ty * ty + tz * tz)
         limit = mu * fn
         if tau_max > 0.0:
             cap = tau_max * area[i]
             if cap < limit:
                 limit = cap
-        d = 0.0
-        if tmag > limit:
-            d = limit * (tmag - limit) / k
-            s = limit / tmag
-            tx *= s
-            ty *= s
-            tz *= s
+        tx, ty, tz, d = coulomb_return(tx, ty, tz, limit, k)
         ft[i, 0] = tx
         ft[i, 1] = ty
         ft[i, 2] = tz

@@ -22,6 +22,8 @@ import math
 
 import numba as nb
 
+from mpfem.contact._kernels import coulomb_return
+
 
 @nb.njit(cache=True)
 def wall_frictionless(nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out):
@@ -88,14 +90,8 @@ def wall_coulomb(nodes, x, x_prev, dpx, dpy, dpz, px, py, pz, nx, ny, nz, k, mu,
         tx -= tn * nx
         ty -= tn * ny
         tz -= tn * nz
-        tmag = math.sqrt(tx * tx + ty * ty + tz * tz)
-        limit = mu * fn
-        if tmag > limit:
-            dissipated += limit * (tmag - limit) / k[i]
-            s = limit / tmag
-            tx *= s
-            ty *= s
-            tz *= s
+        tx, ty, tz, d = coulomb_return(tx, ty, tz, mu * fn, k[i])
+        dissipated += d
         ft[i, 0] = tx
         ft[i, 1] = ty
         ft[i, 2] = tz
