@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -87,7 +88,7 @@ class ProgressBar:
     def __call__(self, test, state, energies):
         if self.bar is None:
             return
-        rd = test.solid_volume / float(_box_volume(test, state))
+        rd = test.solid_volume / math.prod(test.edge_lengths(state))
         ie = energies["ALLIE"]
         ratio = energies["ALLKE"] / ie if ie > 0 else float("nan")
         self.bar.n = min(state.t, self.bar.total)
@@ -97,14 +98,6 @@ class ProgressBar:
     def close(self):
         if self.bar is not None:
             self.bar.close()
-
-
-def _box_volume(test, state):
-    v = 1.0
-    for i in range(3):
-        lo, hi = test._walls_on_axis(i)
-        v *= hi.position(state.t)[i] - lo.position(state.t)[i]
-    return v
 
 
 def format_table(summary: dict, every: int = 1) -> str:

@@ -177,14 +177,17 @@ class CompactionTest:
                           threads=s.threads, progress=self._progress, stop=stop,
                           checkpoint_every=s.checkpoint_every, name="compact")
 
+    def edge_lengths(self, state) -> np.ndarray:
+        """Current edge lengths of the cell (mm), from the wall positions at state.t."""
+        return np.array([hi.position(state.t)[i] - lo.position(state.t)[i]
+                         for i, (lo, hi) in enumerate(self._walls_on_axis(j) for j in range(3))])
+
     def _axial_stress(self, state) -> float:
         a = self.spec.axial_axis
         lower, upper = self._walls_on_axis(a)
         force = 0.5 * (upper._reaction[a] - lower._reaction[a])
-        L = [w2.position(state.t)[i] - w1.position(state.t)[i]
-             for i, (w1, w2) in enumerate(self._walls_on_axis(j) for j in range(3))]
-        area = L[(a + 1) % 3] * L[(a + 2) % 3]
-        return force / area
+        L = self.edge_lengths(state)
+        return force / (L[(a + 1) % 3] * L[(a + 2) % 3])
 
     def _walls_on_axis(self, i):
         return self._terms[2 * i], self._terms[2 * i + 1]

@@ -85,8 +85,10 @@ def surface_penalty(model, penalty_scale: float, parts=None, region=None) -> tup
     if parts is not None:
         keep = np.isin(tri_part, [model.part_index(p) for p in parts])
         tris, owner = tris[keep], owner[keep]
+    from mpfem.solver.model import triangle_areas
+
     X = model.X
-    area = 0.5 * np.linalg.norm(np.cross(X[tris[:, 1]] - X[tris[:, 0]], X[tris[:, 2]] - X[tris[:, 0]]), axis=1)
+    area = triangle_areas(X, tris)
     k_tri = model.bulk_modulus_of_elements(owner) * area**2 / model.volume0[owner] / 3.0
     nodes, inverse = np.unique(tris, return_inverse=True)
     k = np.bincount(inverse.ravel(), weights=np.repeat(k_tri, 3), minlength=nodes.size)
@@ -150,12 +152,10 @@ class RigidWall:
         speed = abs(float(np.dot(peak(), self.normal))) if peak is not None else 0.0
         if speed == 0.0 or self.nodes.size == 0:
             return math.inf
+        from mpfem.solver.model import shortest_altitudes
+
         owners = model.surface_owner[np.isin(model.surface_triangles, self.nodes).any(axis=1)]
-        p = model.X[model.tets[owners]]
-        faces = ((1, 2, 3), (0, 3, 2), (0, 1, 3), (0, 2, 1))
-        area = np.stack([np.linalg.norm(np.cross(p[:, j] - p[:, i], p[:, k] - p[:, i]), axis=1) / 2
-                         for i, j, k in faces], axis=1).max(axis=1)
-        altitude = float(np.min(3.0 * model.volume0[owners] / area))
+        altitude = float(np.min(shortest_altitudes(model.X, model.tets[owners], model.volume0[owners])))
         return WALL_TRAVEL_FRACTION * altitude / speed
 
     def position(self, t: float) -> np.ndarray:

@@ -56,8 +56,10 @@ class FieldWriter:
     def node_area(self) -> np.ndarray:
         """Tributary surface area of every node (a third of its triangles' areas), mm^2."""
         if self._node_area is None:
-            X, tris = self.model.X, self.model.surface_triangles
-            area = 0.5 * np.linalg.norm(np.cross(X[tris[:, 1]] - X[tris[:, 0]], X[tris[:, 2]] - X[tris[:, 0]]), axis=1)
+            from mpfem.solver.model import triangle_areas
+
+            tris = self.model.surface_triangles
+            area = triangle_areas(self.model.X, tris)
             self._node_area = np.bincount(tris.ravel(), weights=np.repeat(area / 3.0, 3), minlength=self.model.n_nodes)
         return self._node_area
 

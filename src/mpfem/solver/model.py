@@ -213,13 +213,23 @@ class State:
     dt: float = 0.0  # last increment used (x(t) = x(t - dt) + dt v)
 
 
-def reference_increments(X, tets, volume0, rho, K, mu, b1) -> np.ndarray:
-    """Element stable increments L / c_d (sqrt(1 + b1^2) - b1), L the shortest altitude 3V/A_max."""
+def shortest_altitudes(X, tets, volume0) -> np.ndarray:
+    """Shortest altitude 3 V / A_max of every tet (mm)."""
     p = X[tets]
     faces = ((1, 2, 3), (0, 3, 2), (0, 1, 3), (0, 2, 1))
     area = np.stack([0.5 * np.linalg.norm(np.cross(p[:, j] - p[:, i], p[:, k] - p[:, i]), axis=1)
                      for i, j, k in faces], axis=1)
-    L = 3.0 * volume0 / area.max(axis=1)
+    return 3.0 * volume0 / area.max(axis=1)
+
+
+def triangle_areas(X, tris) -> np.ndarray:
+    """Areas of triangles (k, 3) at positions X (mm^2)."""
+    return 0.5 * np.linalg.norm(np.cross(X[tris[:, 1]] - X[tris[:, 0]], X[tris[:, 2]] - X[tris[:, 0]]), axis=1)
+
+
+def reference_increments(X, tets, volume0, rho, K, mu, b1) -> np.ndarray:
+    """Element stable increments L / c_d (sqrt(1 + b1^2) - b1), L the shortest altitude 3V/A_max."""
+    L = shortest_altitudes(X, tets, volume0)
     cd = np.sqrt((K + 4.0 / 3.0 * mu) / rho)
     return L / cd * (math.sqrt(1.0 + b1 * b1) - b1)
 
