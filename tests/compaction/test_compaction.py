@@ -3,6 +3,7 @@
 import json
 import shutil
 
+import h5py
 import numpy as np
 import pytest
 
@@ -103,3 +104,9 @@ def test_restart_from_checkpoint_ends_with_the_same_history(small_packing, tmp_p
         assert np.array_equal(again.macro[key], first.macro[key]), key
     saved = json.loads((folder / "summary.json").read_text())
     assert saved["steps"] == first.summary["steps"]
+    with h5py.File(folder / "compact.h5") as f, h5py.File(tmp_path / "a" / "compact.h5") as g:
+        for key in g["history/particles"]:  # per-particle rows: before the resume from the checkpoint
+            assert np.array_equal(f["history/particles"][key][()], g["history/particles"][key][()]), key
+        assert sorted(f["snapshots"]) == sorted(g["snapshots"])
+        for k in g["snapshots"]:
+            assert np.array_equal(f["snapshots"][k]["x"][()], g["snapshots"][k]["x"][()]), k

@@ -206,8 +206,8 @@ def test_compact_cli_prints_one_line_per_material(tmp_path):
 
 def test_a_mixture_resumes_from_its_checkpoint_with_the_same_history(tmp_path):
     """The spec's materials travel in the checkpoint as JSON: a resumed mixture run ends with
-    the uninterrupted run's macroscopic history to the bit and still reports per material (its
-    rows before the resume NaN)."""
+    the uninterrupted run's macroscopic history to the bit and still reports per material, its rows before the resume
+    restored from the checkpoint."""
     import shutil
 
     packing = cluster(2, 2, 1, ["a", "b", "b", "a"])
@@ -223,6 +223,5 @@ def test_a_mixture_resumes_from_its_checkpoint_with_the_same_history(tmp_path):
         assert np.array_equal(again.macro[key], first.macro[key]), key
     assert again.summary["materials"]["a"]["von_mises_final"] == pytest.approx(
         first.summary["materials"]["a"]["von_mises_final"], rel=1e-12)
-    with h5py.File(folder / "compact.h5") as f:
-        rows = f["history/materials/a/von_mises"][()]
-    assert rows.shape == first.macro["Sigma_a"].shape and np.isnan(rows[0]) and np.isfinite(rows[-1])
+    with h5py.File(folder / "compact.h5") as f, h5py.File(tmp_path / "a" / "compact.h5") as g:
+        assert np.array_equal(f["history/materials/a/von_mises"][()], g["history/materials/a/von_mises"][()])

@@ -347,22 +347,21 @@ class CompactionTest:
 
     # -- running --------------------------------------------------------------------------------
     def run(self, resume: bool = False) -> "CompactionResult":
+        from mpfem.compaction.particles import ParticleRecorder
+
+        if resume and self.out_dir is None:
+            raise InputError("--resume", "needs the run's output folder")
+        sim = self.simulation()
+        self.recorder = ParticleRecorder(self, sim.model, sim.terms)
+        sim.observers.append(self.recorder)  # its rows travel in the checkpoint
         if resume:
-            if self.out_dir is None:
-                raise InputError("--resume", "needs the run's output folder")
-            sim = self.simulation()
             sim.restore(self.out_dir)
-        else:
-            sim = self.simulation()
-            if self.out_dir is not None:
-                self.out_dir.mkdir(parents=True, exist_ok=True)
-                (self.out_dir / "compaction.json").write_text(self.spec.to_json())
+        elif self.out_dir is not None:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            (self.out_dir / "compaction.json").write_text(self.spec.to_json())
         self._terms = sim.terms
         self._control = next(t for t in sim.terms if t.name == "programme")
         self.programme = self._control.programme
-        from mpfem.compaction.particles import ParticleRecorder
-
-        self.recorder = ParticleRecorder(self, sim.model, sim.terms)
         try:
             result = sim.run()
         except InstabilityError as exc:

@@ -83,6 +83,21 @@ class ParticleRecorder:
         self.cell_volumes: list[float] = []  # mm^3, per row (the per-material volume fractions)
         self.labels = [p.material for p in test.packing.particles]  # None: unlabelled (one material)
 
+    #: the key of this recorder's state in a checkpoint (``Simulation.observers``)
+    name = "particles"
+
+    def checkpoint_state(self) -> dict:
+        """The rows and snapshots so far, as arrays: a resumed run keeps its whole history."""
+        return {"rows": {k: np.asarray(rows, dtype=np.float64) for k, rows in self.rows.items()},
+                "cell_volumes": np.asarray(self.cell_volumes, dtype=np.float64),
+                "last_density": self._last_rd, "snapshots": list(self.snapshots)}
+
+    def restore_state(self, saved: dict) -> None:
+        self.rows = {k: list(np.asarray(saved["rows"][k])) for k in self.rows}
+        self.cell_volumes = [float(v) for v in np.asarray(saved["cell_volumes"])]
+        self._last_rd = float(saved["last_density"])
+        self.snapshots = [dict(s) for s in saved["snapshots"]]
+
     def pairs(self, state) -> dict:
         if self.contact is None:
             empty = np.zeros(0)
@@ -128,7 +143,7 @@ class ParticleRecorder:
 
     def history(self, n_rows: int) -> dict:
         """/history/particles: (n_rows, P) arrays ((n_rows, P, 3) for the centroid); rows a
-        resumed run did not record are NaN."""
+        resumed run did not record (a checkpoint without the recorder's state) are NaN."""
         out = {}
         for k, rows in self.rows.items():
             a = np.asarray(rows, dtype=np.float64)

@@ -136,6 +136,9 @@ class Simulation:
         self.notes = list(notes)
         #: how to build this run again (JSON-able, arrays and meshes allowed), saved in checkpoints
         self.spec = spec
+        #: objects that record the run without acting on it (``name``, ``checkpoint_state()``,
+        #: ``restore_state(dict)``): their state travels in the checkpoint with the terms'
+        self.observers: list = []
         self.internal = InternalForce()
         self._increment_cache: dict = {}  # penalty_increment's springs that do not change
         self._loop: _LoopState | None = None
@@ -189,6 +192,7 @@ class Simulation:
                         "records": {name: {k: np.asarray(v) for k, v in rec.items()}
                                     for name, rec in hist.records.items()}},
             "terms": {t.name: t.checkpoint_state() for t in self.terms},
+            "observers": {o.name: o.checkpoint_state() for o in self.observers},
         }
 
     def restore(self, path: str | Path) -> None:
@@ -226,6 +230,9 @@ class Simulation:
         hist.records = {name: {k: list(v) for k, v in rec.items()} for name, rec in h["records"].items()}
         for t in self.terms:
             t.restore_state(saved["terms"][t.name])
+        for o in self.observers:  # a checkpoint written before observers were saved has none
+            if o.name in saved.get("observers", {}):
+                o.restore_state(saved["observers"][o.name])
 
     def _start(self) -> None:
         model, terms = self.model, self.terms
