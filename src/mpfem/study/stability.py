@@ -16,6 +16,13 @@ statement of what is acceptable. ``run_case(name)`` runs it and classifies the o
 ``"fail"``    neither: the run completed with numbers that break the criteria above. This is
               the outcome the suite exists to rule out ("never garbage numbers").
 
+A case whose contact chatters turns round-off into a different run (the node renumbering, a
+change of summation order, moved ``stiffness_contrast_200`` from 1e-4 to 2e-2): it sets
+``Case.ensemble`` and its energy balance is judged over the run as built and that many copies
+with initial velocities perturbed at round-off level (``ROUND_OFF_VELOCITY``), by the worst of
+them; the row's ``energy_balance_error_ensemble`` has the spread (docs/study.md, "Round-off
+ensembles").
+
 A case passes when its outcome is one it allows (``Case.expect``) and, for an error, the message
 matches ``Case.error_pattern``. ``mpfem verify stability [--json]`` prints the table, and
 ``tests/stability`` asserts every case.
@@ -51,6 +58,12 @@ MIN_STABLE_STEPS = 300
 #: ALLFD may not decrease between steps by more than this fraction of its final value
 #: (round-off of the sum over contact pairs).
 ALLFD_ROUNDOFF = 1e-12
+#: Round-off ensemble (``Case.ensemble``): a case whose contact chatters amplifies round-off (a
+#: change of summation order, e.g. the node renumbering) into a different run, so its energy
+#: error is judged over the run as built and ``ensemble`` copies whose initial velocities are
+#: perturbed by this much (mm/s, Gaussian, seeds 0, 1, ...): 1e-12 of the walls' ~1e3 mm/s, the
+#: relative size of a summation-order change after a few operations.
+ROUND_OFF_VELOCITY = 1.0e-9
 
 # -- materials (thesis Table 6-1 for MCC; a structural steel) ------------------------------------
 MCC = {"model": "j2", "E": 1500.0, "nu": 0.35, "density": 1.48e-9, "hardening": [[0.0, 45.0], [0.5, 100.0]]}
@@ -121,11 +134,24 @@ def stiff_ratio_scene(ratio: float) -> dict:
     return _cube(_j2(STEEL_E, STEEL_E / ratio), divisions=4, strain=0.05, duration=1.0e-5)
 
 
-def stiffness_contrast_scene() -> dict:
+#: Increment safety factor of the stiffness-contrast companion case: the steel block's top corner
+#: nodes start to chatter against the top wall between dt_safety 0.8 and 0.9 (20 perturbed
+#: copies each: none at 0.8, 0.7, 0.6; docs/verification.md); 0.6 stays well clear of that.
+CONTRAST_DT_SAFETY = 0.6
+#: Perturbed copies of the stiffness-contrast cases (``Case.ensemble``): at dt_safety 0.9 about a
+#: third of them land above 1 % (40 measured), so the worst of 9 runs is above it but for a
+#: chance of 0.7^9 = 4 %; at 0.6 all agree to 1e-12.
+CONTRAST_ENSEMBLE = 8
+
+
+def stiffness_contrast_scene(dt_safety: float | None = None) -> dict:
     """A 200 GPa steel block pressed into a 1 GPa base (stiffness contrast 200), elastic."""
     steel = {"model": "elastic", "E": STEEL_E, "nu": 0.3, "density": STEEL_DENSITY}
     soft = {"model": "elastic", "E": 1.0e3, "nu": 0.3, "density": 1.5e-9}
-    return _blocks(soft, steel, {"friction": 0.0}, strain=0.01, duration=1.0e-5)
+    scene = _blocks(soft, steel, {"friction": 0.0}, strain=0.01, duration=1.0e-5)
+    if dt_safety is not None:
+        scene["solver"]["dt_safety"] = dt_safety
+    return scene
 
 
 def near_incompressible_scene() -> dict:
@@ -476,6 +502,10 @@ class Case:
     error_by_step: int | None = None
     #: a "stable" run must make at least this many steps (an instability needs them to show)
     min_steps: int = MIN_STABLE_STEPS
+    #: run this many more copies with initial velocities perturbed by ROUND_OFF_VELOCITY, and
+    #: judge the energy balance by the worst of them all (the row's ``energy_balance_error``;
+    #: ``energy_balance_error_ensemble`` has the spread)
+    ensemble: int = 0
     notes: str = ""
 
 
@@ -483,7 +513,11 @@ CASES: tuple[Case, ...] = (
     Case("stiff_E_sigma_1e4", "J2 steel cube, E/sigma_y = 1e4, 5 % compression", lambda: stiff_ratio_scene(1e4)),
     Case("stiff_E_sigma_1e5", "J2 steel cube, E/sigma_y = 1e5, 5 % compression", lambda: stiff_ratio_scene(1e5)),
     Case("stiffness_contrast_200", "200 GPa steel block pressed into a 1 GPa base (contact)",
-         stiffness_contrast_scene, contact=True),
+         stiffness_contrast_scene, contact=True, ensemble=CONTRAST_ENSEMBLE,
+         notes="the steel block's top corners chatter against the top wall at dt_safety 0.9: round-off "
+               "decides the energy error (1e-5 to 9e-2), so the worst of a round-off ensemble is judged"),
+    Case("stiffness_contrast_200_dt06", "the same at dt_safety 0.6: no chatter, every perturbed copy within 1 %",
+         lambda: stiffness_contrast_scene(CONTRAST_DT_SAFETY), contact=True, ensemble=CONTRAST_ENSEMBLE),
     Case("near_incompressible_0499", "elastic nu = 0.499 cube, tet4-anp, walls with friction 0.3",
          near_incompressible_scene),
     Case("isochoric_plastic_flow", "perfectly plastic J2 cube to 40 % strain, tet4-anp",
@@ -699,12 +733,16 @@ def run_case(case: Case | str) -> CaseRun:
         s = result.summary
         sim_dt_limit = critical_increment(sim.model, sim.terms)
         failures = []
+        energy_error = s["energy_balance_error"]
+        if case.ensemble:
+            energy_error, row["energy_balance_error_ensemble"] = _ensemble_energy_error(case, energy_error, failures)
         if s["steps"] < case.min_steps and not s.get("stopped_by"):
             failures.append(f"only {s['steps']} steps (< {case.min_steps}): too short to show an instability")
         if not _finite(result.history):
             failures.append("non-finite values in the history")
-        if not s["energy_balance_error"] < ENERGY_TOLERANCE:
-            failures.append(f"energy balance error {s['energy_balance_error']:.3%} >= {ENERGY_TOLERANCE:.0%}")
+        if not energy_error < ENERGY_TOLERANCE:
+            failures.append(f"energy balance error {energy_error:.3%} >= {ENERGY_TOLERANCE:.0%}"
+                            + (" (worst of the round-off ensemble)" if case.ensemble else ""))
         if not s["min_element_quality"] > 0:
             failures.append(f"an element is inverted at the end (quality {s['min_element_quality']:.3g})")
         if sim.forced_dt is None and sim.dt_safety <= 1.0 and not s["dt"] <= sim_dt_limit * (1 + DT_SLACK):
@@ -715,7 +753,7 @@ def run_case(case: Case | str) -> CaseRun:
         out.failures = failures
         row.update(outcome="fail" if failures else "stable",
                    message="; ".join(failures) if failures else "; ".join(s["warnings"]),
-                   steps=s["steps"], energy_balance_error=s["energy_balance_error"], dt=s["dt"],
+                   steps=s["steps"], energy_balance_error=energy_error, dt=s["dt"],
                    dt_limit=sim_dt_limit, added_mass_fraction=s["added_mass_fraction"],
                    max_penetration=s["max_penetration"], min_element_quality=s["min_element_quality"],
                    controlling_element=s["controlling_element"], warnings=list(s["warnings"]))
@@ -727,6 +765,35 @@ def run_case(case: Case | str) -> CaseRun:
         ok = (row["steps"] or 0) <= case.error_by_step
     row["passed"] = bool(ok)
     return out
+
+
+def perturbed_energy_error(case: Case, seed: int) -> float:
+    """Energy balance error of ``case`` run with its initial velocities perturbed by
+    ROUND_OFF_VELOCITY (Gaussian, ``seed``, drawn in the user's node numbering so that the same
+    seed perturbs the same node renumbered or not). An ``MpfemError`` propagates."""
+    from mpfem.scene import Scene
+
+    sim = Scene.from_dict(copy.deepcopy(case.scene())).simulation()
+    model = sim.model
+    kick = ROUND_OFF_VELOCITY * np.random.default_rng(seed).standard_normal(model.initial_velocity.shape)
+    node_user = model.numbering.node_user
+    model.initial_velocity += kick if node_user is None else kick[node_user]
+    return float(sim.run().summary["energy_balance_error"])
+
+
+def _ensemble_energy_error(case: Case, error: float, failures: list) -> tuple[float, dict]:
+    """(the worst energy balance error, the spread) over the run as built
+    (``error``) and ``case.ensemble`` perturbed copies; a copy that stops with an error is a failure."""
+    errors = [error]
+    for seed in range(case.ensemble):
+        try:
+            errors.append(perturbed_energy_error(case, seed))
+        except MpfemError as exc:
+            failures.append(f"round-off copy {seed} stopped: {exc}")
+    e = np.asarray(errors)
+    spread = {"runs": int(e.size), "min": float(e.min()), "median": float(np.median(e)), "max": float(e.max()),
+              "above_tolerance": int(np.sum(e >= ENERGY_TOLERANCE))}
+    return spread["max"], spread
 
 
 def stability_rows(names=None) -> list[dict]:
