@@ -446,7 +446,9 @@ def _check_sliver_controls(result, sim) -> list[str]:
     from mpfem.mesh.quality import tet_quality
 
     model = result.model
-    flat = np.flatnonzero(tet_quality(model.geometry.X, model.geometry.tets)["dihedral"].min(axis=1) < 5.0)
+    # in the user's numbering, as the summary's controlling element is
+    X_user = model.geometry.X[model.user_node_order()]
+    flat = np.flatnonzero(tet_quality(X_user, model.user_tets())["dihedral"].min(axis=1) < 5.0)
     ctrl = result.summary.get("controlling_element") or {}
     out = []
     if ctrl.get("element") not in set(int(e) for e in flat):
