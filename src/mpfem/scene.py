@@ -89,7 +89,7 @@ class SolverSpec:
     dt: float | None = None
     threads: int | None = None
     initial_overlap: str = "error"
-    renumber: bool = False
+    renumber: bool = True
 
 
 @dataclass
@@ -667,11 +667,11 @@ def _solver(s):
 
 
 def _renumber(s, where):
-    """solver.renumber: nodes and elements in reverse Cuthill-McKee order (default false)."""
-    value = s.get("renumber", False)
+    """solver.renumber: nodes and elements in reverse Cuthill-McKee order (default true)."""
+    value = s.get("renumber", True)
     if not isinstance(value, bool):
         raise InputError(f"{where}.renumber", f"must be true or false, got {value!r}",
-                         "true renumbers each part in a locality-preserving order (docs/performance.md)")
+                         "true (the default) renumbers each part in a locality-preserving order, false keeps the mesh's own (docs/performance.md)")
     return value
 
 

@@ -6,8 +6,8 @@ when a wall or contact term asks for it). State: positions, half-step velocities
 material state variables, energy accumulators, time.
 
 Parts are stored contiguously (nodes and elements), grouped by (material model, element
-formulation) so that one kernel call covers every part of a group. With ``renumber`` (scene
-``solver.renumber = true``; off by default, see docs/performance.md), within each part nodes are
+formulation) so that one kernel call covers every part of a group. With ``renumber`` (the
+default; scene ``solver.renumber``, docs/performance.md), within each part nodes are
 renumbered in reverse Cuthill-McKee order of the node graph and elements sorted by their
 renumbered nodes (``locality_order``): gmsh numbers nodes in no useful order, and an element's
 four nodes far apart in memory cost up to 2x in the kernels (docs/performance.md).
@@ -327,7 +327,7 @@ def reference_increments(X, tets, volume0, rho, K, mu, b1) -> np.ndarray:
 
 
 def build_model(parts: list[PartInput], bulk_viscosity=(0.06, 1.2), mass_scaling: dict | None = None,
-                dt_safety: float = 0.9, renumber: bool = False) -> Model:
+                dt_safety: float = 0.9, renumber: bool = True) -> Model:
     """Assemble the model arrays from parts.
 
     Mass scaling (per part, or ``mass_scaling`` for all parts without their own):
