@@ -29,8 +29,10 @@ HARD_OVER_SOFT = 10.0
 #: grouping of elements per material (measured: the curves agree to the bit).
 SAME_PHYSICS_RTOL = 1e-12
 #: Final axial stress (MPa) and relative density of the 2x2x1 one-material run on main before
-#: mixtures (commit 06be938).
-SINGLE_MATERIAL_SIGMA_A = 3.164061514956018
+#: mixtures (commit 06be938), since renumbering became the default: the nodes' new order
+#: changes the sums' order, and the run reaches its strain in 1279 increments instead of 1280
+#: (the mesh's own order, solver.renumber = false, still gives 06be938's 3.164061514956018).
+SINGLE_MATERIAL_SIGMA_A = 3.163653593564868
 SINGLE_MATERIAL_DENSITY = 0.5170159194434132
 
 
