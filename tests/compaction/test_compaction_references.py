@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mpfem.compaction import CompactionSpec, CompactionTest, LoadingPath
-from mpfem.compaction.cell import COMPACTION_PENALTY_SCALE
+from mpfem.compaction.cell import COMPACTION_WALL_PENALTY_SCALE
 
 from .test_compaction import MCC, NEVER_YIELDS, cube_cell, lame, small_packing  # noqa: F401  (fixture)
 
@@ -61,18 +61,18 @@ def mean_boundary_strains(model, x):
 
 def test_continuum_limit_at_the_shipped_wall_penalty():
     """One elastic cube filling the cell, closed die to 1 % axial strain, with the shipped wall
-    penalty scale (1). Against the material's own mean Hencky strains (average-strain theorem:
+    penalty scale (2). Against the material's own mean Hencky strains (average-strain theorem:
     from the cube's boundary displacements, which include the penalty penetration) the
     Kirchhoff stresses are the continuum's, T_i = lambda tr(E) + 2 mu E_i, within 1 % (linear
     elasticity: the mean stress is C times the mean strain whatever the field; the rest is the
     0.5 % nonlinearity at 1 % strain). Against the wall strains, as the cell reports them, the
     walls' springs make this coarse cube (h = 1/3 mm, penetration g = p h / (1.5 f K) per wall)
-    20-35 % softer (measured 25 %); test_compaction.py checks the wall-strain limit at f = 100,
+    10-20 % softer (measured 14.7 %; 25 % at scale 1: the compliance halves); test_compaction.py checks the wall-strain limit at f = 100,
     and docs/compaction.md 'Error bars on the main job' states the penalty error on the default
     packing."""
     spec = CompactionSpec(path="closed-die", to_strain=0.01, **MCC, hardening=NEVER_YIELDS, friction=0.0,
                           duration=2e-5, mass_scaling=None, history_every=20)
-    assert spec.wall_penalty_scale == COMPACTION_PENALTY_SCALE == 1.0
+    assert spec.wall_penalty_scale == COMPACTION_WALL_PENALTY_SCALE == 2.0
     result = CompactionTest(spec, packing=cube_cell()).run()
     lam, mu = lame(MCC["E"], MCC["nu"])
     E = mean_boundary_strains(result.result.model, result.result.state.x)
@@ -84,7 +84,7 @@ def test_continuum_limit_at_the_shipped_wall_penalty():
     assert m["T_r"][-1] == pytest.approx(T_r, rel=0.01)
     wall_error = 1.0 - m["T_a"][-1] / ((lam + 2 * mu) * m["E_a"][-1])
     print(f"shipped wall penalty: axial stress {100 * wall_error:.1f} % below the continuum at the wall strain")
-    assert 0.20 < wall_error < 0.35
+    assert 0.10 < wall_error < 0.20
 
 
 def test_material_fills_the_box_at_the_reported_density(small_packing):

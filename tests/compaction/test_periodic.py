@@ -131,7 +131,7 @@ def test_one_sphere_periodic_and_wall_cells_agree_at_the_shipped_penalty(die_run
     a particle pair (two-pass, both sides' springs) and of a particle on a wall differ: measured
     3.9 % of the final stress at the worst point; the 2 % of issue 14 holds at scale 10
     (test_one_sphere_cells_agree_within_2_percent, slow). 5 %: the measured 3.9 % with room."""
-    assert _curve_difference(die_runs) < 0.05
+    assert _curve_difference(die_runs) < 0.02  # 1.2 % with walls at the mirror scale (test_periodic_wall_agreement)
     for cell in die_runs:
         s = die_runs[cell][1].summary
         assert s["stopped_by"] == "programme completed"

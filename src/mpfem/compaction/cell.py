@@ -24,6 +24,7 @@ import numpy as np
 
 from mpfem.compaction.programme import DEFAULT_DENSITY_CAP, DEFAULT_TIME_PER_VOLUME_STRAIN  # noqa: F401
 from mpfem.compaction.config import CELL_KINDS, material_of_label
+from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR
 from mpfem.errors import InputError, InstabilityError
 
 #: Thesis Table 6-2 particle (MCC granules): E (MPa), nu, density (t/mm^3), initial yield (MPa).
@@ -42,6 +43,11 @@ DEFAULT_TARGET_DT = 2.0e-7
 #: element size (p h / (3 K)) while the springs cut the stable increment only by ~2x instead of
 #: ~6x at the Hertz-accurate scale 10 (measured on the default packing).
 COMPACTION_PENALTY_SCALE = 1.0
+#: The cell's walls stand for the packing's mirror images (symmetry planes): their scale is the
+#: one that gives a node the spring of contact at COMPACTION_PENALTY_SCALE against its mirror
+#: image (mpfem.contact.walls.MIRROR_WALL_SCALE_FACTOR), so that one sphere in the walls and in
+#: the periodic cell is the same discrete problem (docs/contact.md "Walls as mirrors").
+COMPACTION_WALL_PENALTY_SCALE = MIRROR_WALL_SCALE_FACTOR * COMPACTION_PENALTY_SCALE
 AXES = "xyz"
 #: A warning when the particles' overlap volume exceeds this fraction of the solid volume: the
 #: relative density (box volume based) is then too high by about that fraction.
@@ -71,7 +77,7 @@ class CompactionSpec:
     friction: float = 0.2
     tau_max: float | None = None
     contact_penalty_scale: float | None = COMPACTION_PENALTY_SCALE
-    wall_penalty_scale: float | None = COMPACTION_PENALTY_SCALE
+    wall_penalty_scale: float | None = COMPACTION_WALL_PENALTY_SCALE
     #: "geometric" (k = f K A^2 / V, f the scales above) or "mass" (k = s m / dt^2 with
     #: s = DEFAULT_MASS_PENALTY_SCALE times the scales above), particles and walls alike
     stiffness: str = "geometric"

@@ -8,7 +8,15 @@ K_e the bulk modulus and V_e the volume of the triangle's element, A_t its area.
 ``stiffness="mass"`` instead k_a = s m_a / dt^2 (mpfem.contact.penalty: m_a the node's scaled mass,
 dt the mass-scaling target, s = penalty_scale, default 0.1). The spring
 bounds the stable increment (``Model.penalty_stable_increment``): a node oscillates at
-omega^2 = (2/dt_e)^2 + k_a/m_a under its elements and its spring together.
+omega^2 = (2/dt_e)^2 + k_a/m_a under its elements and its spring together. A plane wall hands the
+solver the springs of the nodes that have come within ``WALL_SPRING_REACH_EDGES`` median surface
+edges of it (or behind it) since the run began, not of every surface node it
+could touch: a node deep in a packing never meets the wall, and its spring, summed with the
+springs of the other walls and of particle contact, would cut the increment for nothing. The
+set only grows; the solver recomputes the increment when it grew (``springs_changed``), before
+the step in which the new nodes may reach the wall (they are a median edge away, and no node
+moves a fraction of that per increment in a quasi-static run; a moving wall moves at most
+WALL_TRAVEL_FRACTION of an element altitude).
 
 Motion: fixed; ``velocity`` (mm/s, constant); or ``displacement`` = total (mm) along a unit
 direction with an amplitude over the run: "smooth" s(t) = 10 r^3 - 15 r^4 + 6 r^5, r = t/T
@@ -37,6 +45,22 @@ from mpfem.mesh.core import shortest_altitudes, triangle_areas
 #: comes into contact, and they shorten the stable increment (dt ~ 1/sqrt(scale) at the
 #: contact nodes). Penetration under a uniform pressure p is about p h / (3 K) per node.
 DEFAULT_WALL_PENALTY_SCALE = 3.0
+
+#: A plane wall at penalty scale MIRROR_WALL_SCALE_FACTOR * f meets a surface node with the spring
+#: that particle contact at scale f gives it against its own mirror image (the wall as a symmetry
+#: plane, e.g. the walls of a compaction cell). At an overlap d of a face and its mirror image the
+#: two passes push each node with k_s d as slave and, as master, with the springs of the mirror's
+#: nodes that land on its facets (k_s d more on average: a closed surface has two facets per
+#: node), 2 k_s d in all, k_s = f K A_t^2 / V_e. The wall meets the node at d / 2 with
+#: k_a = f_w sum_t K A_t^2 / (3 V_e) = 2 (f_w / f) k_s (six facets around a node on average), so
+#: k_a d / 2 = 2 k_s d needs f_w = 2 f (docs/contact.md "Walls as mirrors";
+#: tests/compaction/test_periodic_wall_agreement.py checks it on a flat face).
+MIRROR_WALL_SCALE_FACTOR = 2.0
+
+#: A wall's springs enter the stable increment once their node is within this many median
+#: surface edges of the plane (module docstring): far enough that no node crosses it in one
+#: increment, near enough that only the particles next to the wall count.
+WALL_SPRING_REACH_EDGES = 1.0
 
 #: A moving wall may advance at most this fraction of the smallest surface-element altitude per
 #: increment: a wall that crosses much of an element in one step engages its penalty a step late
@@ -91,6 +115,17 @@ def surface_penalty(model, penalty_scale: float, parts=None, region=None) -> tup
     return np.ascontiguousarray(nodes, dtype=np.int64), np.ascontiguousarray(penalty_scale * k)
 
 
+def _median_surface_edge(model, nodes) -> float:
+    """Median edge (mm) of the surface triangles at ``nodes`` (0 without any)."""
+    tris = model.surface_triangles
+    tris = tris[np.isin(tris, nodes).any(axis=1)]
+    if tris.size == 0:
+        return 0.0
+    X = model.geometry.X
+    edges = np.linalg.norm(X[tris[:, [1, 2, 0]]] - X[tris], axis=2)
+    return float(np.median(edges))
+
+
 def shear_cap(model, nodes, tau_max: float | None) -> np.ndarray:
     """Shear cap per node (N): tau_max (MPa) times the node's tributary surface area (mm^2, a
     third of the areas of its surface triangles); inf without a cap."""
@@ -130,7 +165,8 @@ class RigidWall(_NodeSprings, CheckpointedTerm):
 
     #: what the history files this term under (``history["walls"][name]``)
     kind = "wall"
-    CHECKPOINT_STATE = ("_work", "_E", "_FD", "_reaction", "_disp_prev", "_gap_min", "gap", "ft", "x_prev")
+    CHECKPOINT_STATE = ("_work", "_E", "_FD", "_reaction", "_disp_prev", "_gap_min", "gap", "ft", "x_prev",
+                        "near")
 
     def __init__(self, name: str, point, normal, motion: WallMotion | None = None, friction: float = 0.0,
                  penalty_scale: float | None = None, parts: list[str] | None = None,
@@ -176,6 +212,32 @@ class RigidWall(_NodeSprings, CheckpointedTerm):
             self.ft = np.zeros((self.nodes.size, 3))
             self.x_prev = np.ascontiguousarray(model.geometry.X[self.nodes])
             self.cap = shear_cap(model, self.nodes, self.tau_max)
+        self.reach = WALL_SPRING_REACH_EDGES * _median_surface_edge(model, self.nodes)
+        gap0 = (model.geometry.X[self.nodes] - self.point0) @ self.normal
+        self.near = gap0 <= self.reach  # bool (n,): the springs counted in the increment
+        self._within = np.zeros(self.nodes.size, dtype=bool)
+        self._grown = True
+
+    def stable_dt(self, model) -> float:
+        return model.penalty_stable_increment(*self.penalty_springs(model))
+
+    def penalty_springs(self, model) -> tuple[np.ndarray, np.ndarray]:
+        """(nodes, k): every node of the wall, with the springs of the nodes not yet within reach
+        of the plane (module docstring) set to zero."""
+        return self.nodes, np.where(self.near, self.k, 0.0)
+
+    def springs_changed(self) -> bool:
+        """True (once) when more nodes came within reach of the plane: the solver then
+        recomputes the increment before the next step."""
+        grown, self._grown = self._grown, False
+        return grown
+
+    def _track_reach(self) -> None:
+        """Add the nodes whose gap (of this apply) lies within reach to the counted set."""
+        np.less_equal(self.gap, self.reach, out=self._within)
+        if np.any(self._within > self.near):
+            self.near |= self._within
+            self._grown = True
 
     def increment_bound(self, model) -> float:
         """Largest increment (s) at which the wall advances at most WALL_TRAVEL_FRACTION of the
@@ -205,6 +267,7 @@ class RigidWall(_NodeSprings, CheckpointedTerm):
         else:
             rx, ry, rz, energy, gmin = wall_kernels.wall_frictionless(
                 self.nodes, state.x, p[0], p[1], p[2], n[0], n[1], n[2], self.k, state.force, self.gap)
+        self._track_reach()
         reaction = np.array([rx, ry, rz])
         # work on the body: force on the body is -reaction; trapezoid over the wall increment
         self._work += float(np.dot(-0.5 * (self._reaction + reaction), disp - self._disp_prev))
