@@ -38,7 +38,7 @@ THESIS_PARTICLE_HARDENING = ((0.0, 40.0), (0.05, 52.0), (0.2, 75.0), (0.5, 105.0
 #: unit of |ln(V/V0)| DEFAULT_TIME_PER_VOLUME_STRAIN (compaction.programme). Chosen on the
 #: default packing so that ALLKE/ALLIE stays below 5 % (see docs/compaction.md for the study).
 DEFAULT_TARGET_DT = 2.0e-7
-#: Penalty scales of particle contact and walls in compaction. Contact areas are large and the
+#: Penalty scale of particle contact in compaction (the walls': below). Contact areas are large and the
 #: pressures moderate (< 3 sigma_y), so scale 1 keeps penetrations below ~2 % of the local
 #: element size (p h / (3 K)) while the springs cut the stable increment only by ~2x instead of
 #: ~6x at the Hertz-accurate scale 10 (measured on the default packing).

@@ -72,8 +72,10 @@ from mpfem.contact.term_state import CheckpointedTerm
 from mpfem.errors import InputError
 
 #: Default penalty scale f in k = f K A^2 / V. At f = 10 the penalty compliance is ~1 % of the
-#: Hertz contact's on meshes with 3+ facets across the contact radius (docs/contact.md),
-#: the same scale as the rigid walls.
+#: Hertz contact's on meshes with 3+ facets across the contact radius (docs/contact.md). A rigid
+#: wall that stands for the mirror image of particles in contact at f (a symmetry plane) needs
+#: the scale MIRROR_WALL_SCALE_FACTOR f = 2 f (mpfem.contact.walls; docs/contact.md "Walls as
+#: mirrors"); the walls' own default is that of a rigid tool.
 DEFAULT_PENALTY_SCALE = 10.0
 
 #: How a penalty spring is sized: "geometric" k = f K A^2 / V (the element's stiffness), "mass"

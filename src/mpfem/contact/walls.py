@@ -44,6 +44,9 @@ from mpfem.mesh.core import shortest_altitudes, triangle_areas
 #: Stiffer springs add less compliance but make the force jump as each ring of surface nodes
 #: comes into contact, and they shorten the stable increment (dt ~ 1/sqrt(scale) at the
 #: contact nodes). Penetration under a uniform pressure p is about p h / (3 K) per node.
+#: This is a rigid tool's scale; a wall that stands for the mirror image of particles (a
+#: symmetry plane, the walls of a compaction cell) takes MIRROR_WALL_SCALE_FACTOR times the
+#: particle contact's scale instead.
 DEFAULT_WALL_PENALTY_SCALE = 3.0
 
 #: A plane wall at penalty scale MIRROR_WALL_SCALE_FACTOR * f meets a surface node with the spring

@@ -12,7 +12,7 @@ Knobs and their levels (``knob_levels``), the most accurate level last:
                    0.168 mm) or a size h (mm) at which the shipped particle surfaces are
                    re-meshed by gmsh (volume kept, ``mpfem.mesh.meshing.mesh_surfaces``)
 ``target_dt``      mass-scaling target increment (s)
-``penalty_scale``  the contact and the wall penalty scale together
+``penalty_scale``  the contact penalty scale, the walls' at the mirror scale (twice it) with it
 ``loading_time``   loading time per unit of |ln V/V0| (s)
 
 Error of a run at density rho against the most accurate run of its knob (finest mesh, smallest
@@ -160,11 +160,13 @@ def run_setting(setting: dict, to_density: float, path: str = "closed-die", thre
     "curve": (rho, Sigma_a) lists, "summary": a few summary figures}. ``wall_s`` counts building
     the model and the run, not the re-meshing."""
     from mpfem.compaction.cell import DEFAULT_TIME_PER_VOLUME_STRAIN, CompactionSpec, CompactionTest
+    from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR
 
     packing = None if setting["mesh_size"] == SHIPPED else fine_packing(float(setting["mesh_size"]))
     scale = float(setting["penalty_scale"])
     spec = CompactionSpec(path=path, to_density=to_density, mass_scaling={"target_dt": float(setting["target_dt"])},
-                          contact_penalty_scale=scale, wall_penalty_scale=scale, threads=threads)
+                          contact_penalty_scale=scale, wall_penalty_scale=MIRROR_WALL_SCALE_FACTOR * scale,
+                          threads=threads)
     t0 = time.perf_counter()
     test = CompactionTest(spec, packing=packing)
     spec.duration = test.duration * float(setting["loading_time"]) / DEFAULT_TIME_PER_VOLUME_STRAIN
