@@ -8,15 +8,15 @@ K_e the bulk modulus and V_e the volume of the triangle's element, A_t its area.
 ``stiffness="mass"`` instead k_a = s m_a / dt^2 (mpfem.contact.penalty: m_a the node's scaled mass,
 dt the mass-scaling target, s = penalty_scale, default 0.1). The spring
 bounds the stable increment (``Model.penalty_stable_increment``): a node oscillates at
-omega^2 = (2/dt_e)^2 + k_a/m_a under its elements and its spring together. A plane wall hands the
-solver the springs of the nodes that have come within ``WALL_SPRING_REACH_EDGES`` median surface
-edges of it (or behind it) since the run began, not of every surface node it
-could touch: a node deep in a packing never meets the wall, and its spring, summed with the
-springs of the other walls and of particle contact, would cut the increment for nothing. The
-set only grows; the solver recomputes the increment when it grew (``springs_changed``), before
-the step in which the new nodes may reach the wall (they are a median edge away, and no node
-moves a fraction of that per increment in a quasi-static run; a moving wall moves at most
-WALL_TRAVEL_FRACTION of an element altitude).
+omega^2 = (2/dt_e)^2 + k_a/m_a under its elements and its spring together. A wall (plane or
+cylinder) hands the solver the springs of the nodes that have come within
+``WALL_SPRING_REACH_EDGES`` median surface edges of it (or behind it) since the run began, not
+of every surface node it could touch: a node deep in a packing never meets the wall, and its
+spring, summed with the springs of the other walls and of particle contact, would cut the
+increment for nothing. The set only grows; the solver recomputes the increment when it grew
+(``springs_changed``), before the step in which the new nodes may reach the wall (they are a
+median edge away, and no node moves a fraction of that per increment in a quasi-static run; a
+moving plane moves at most WALL_TRAVEL_FRACTION of an element altitude).
 
 Motion: fixed; ``velocity`` (mm/s, constant); or ``displacement`` = total (mm) along a unit
 direction with an amplitude over the run: "smooth" s(t) = 10 r^3 - 15 r^4 + 6 r^5, r = t/T
@@ -158,7 +158,40 @@ class _NodeSprings:
         return self.nodes, self.k
 
 
-class RigidWall(_NodeSprings, CheckpointedTerm):
+class _ReachSprings(_NodeSprings):
+    """A wall whose springs count in the increment once their node came within reach of it
+    (module docstring): ``near`` (bool per node) and ``_grown`` are checkpointed state."""
+
+    def _start_reach(self, model, gap0: np.ndarray) -> None:
+        """At bind: the reach (mm) and the nodes within it, or behind the wall, at gaps ``gap0``."""
+        self.reach = WALL_SPRING_REACH_EDGES * _median_surface_edge(model, self.nodes)
+        self.near = gap0 <= self.reach
+        self._within = np.zeros(self.nodes.size, dtype=bool)
+        self._grown = True
+
+    def stable_dt(self, model) -> float:
+        return model.penalty_stable_increment(*self.penalty_springs(model))
+
+    def penalty_springs(self, model) -> tuple[np.ndarray, np.ndarray]:
+        """(nodes, k): every node of the wall, with the springs of the nodes not yet within reach
+        of the wall set to zero."""
+        return self.nodes, np.where(self.near, self.k, 0.0)
+
+    def springs_changed(self) -> bool:
+        """True (once) when more nodes came within reach of the wall: the solver then recomputes
+        the increment before the next step."""
+        grown, self._grown = self._grown, False
+        return bool(grown)
+
+    def _track_reach(self) -> None:
+        """Add the nodes whose gap (of this apply) lies within reach to the counted set."""
+        np.less_equal(self.gap, self.reach, out=self._within)
+        if np.any(self._within > self.near):
+            self.near |= self._within
+            self._grown = True
+
+
+class RigidWall(_ReachSprings, CheckpointedTerm):
     """A rigid plane that pushes surface nodes by penalty; see the module docstring.
 
     ``region`` (optional) = (min xyz, max xyz): only surface nodes whose reference position lies
@@ -169,7 +202,7 @@ class RigidWall(_NodeSprings, CheckpointedTerm):
     #: what the history files this term under (``history["walls"][name]``)
     kind = "wall"
     CHECKPOINT_STATE = ("_work", "_E", "_FD", "_reaction", "_disp_prev", "_gap_min", "gap", "ft", "x_prev",
-                        "near")
+                        "near", "_grown")
 
     def __init__(self, name: str, point, normal, motion: WallMotion | None = None, friction: float = 0.0,
                  penalty_scale: float | None = None, parts: list[str] | None = None,
@@ -215,32 +248,7 @@ class RigidWall(_NodeSprings, CheckpointedTerm):
             self.ft = np.zeros((self.nodes.size, 3))
             self.x_prev = np.ascontiguousarray(model.geometry.X[self.nodes])
             self.cap = shear_cap(model, self.nodes, self.tau_max)
-        self.reach = WALL_SPRING_REACH_EDGES * _median_surface_edge(model, self.nodes)
-        gap0 = (model.geometry.X[self.nodes] - self.point0) @ self.normal
-        self.near = gap0 <= self.reach  # bool (n,): the springs counted in the increment
-        self._within = np.zeros(self.nodes.size, dtype=bool)
-        self._grown = True
-
-    def stable_dt(self, model) -> float:
-        return model.penalty_stable_increment(*self.penalty_springs(model))
-
-    def penalty_springs(self, model) -> tuple[np.ndarray, np.ndarray]:
-        """(nodes, k): every node of the wall, with the springs of the nodes not yet within reach
-        of the plane (module docstring) set to zero."""
-        return self.nodes, np.where(self.near, self.k, 0.0)
-
-    def springs_changed(self) -> bool:
-        """True (once) when more nodes came within reach of the plane: the solver then
-        recomputes the increment before the next step."""
-        grown, self._grown = self._grown, False
-        return grown
-
-    def _track_reach(self) -> None:
-        """Add the nodes whose gap (of this apply) lies within reach to the counted set."""
-        np.less_equal(self.gap, self.reach, out=self._within)
-        if np.any(self._within > self.near):
-            self.near |= self._within
-            self._grown = True
+        self._start_reach(model, (model.geometry.X[self.nodes] - self.point0) @ self.normal)
 
     def increment_bound(self, model) -> float:
         """Largest increment (s) at which the wall advances at most WALL_TRAVEL_FRACTION of the
@@ -298,7 +306,7 @@ class RigidWall(_NodeSprings, CheckpointedTerm):
         return float(max(0.0, -self.gap.min())) if self.gap.size else 0.0
 
 
-class CylinderWall(_NodeSprings, CheckpointedTerm):
+class CylinderWall(_ReachSprings, CheckpointedTerm):
     """A rigid circular cylinder: a die with the material inside (``side="inside"``) or a
     mandrel with the material outside (``side="outside"``), frictionless or with Coulomb wall
     friction ``friction`` (elastic stick, optional shear cap ``tau_max`` MPa; the law of
@@ -315,7 +323,7 @@ class CylinderWall(_NodeSprings, CheckpointedTerm):
     SIDES = {"outside": 1.0, "inside": -1.0}
     kind = "cylinder"
     CHECKPOINT_STATE = ("_work", "_E", "_FD", "_force", "_axial", "_radius_prev", "_gap_min", "gap", "fn",
-                        "ft", "x_prev")
+                        "ft", "x_prev", "near", "_grown")
 
     def __init__(self, name: str, point, axis, radius: float, side: str = "inside",
                  radial_motion: WallMotion | None = None, penalty_scale: float = DEFAULT_WALL_PENALTY_SCALE,
@@ -356,6 +364,9 @@ class CylinderWall(_NodeSprings, CheckpointedTerm):
         self.ft = np.zeros((self.nodes.size, 3))
         self.x_prev = np.ascontiguousarray(model.geometry.X[self.nodes])
         self.cap = shear_cap(model, self.nodes, self.tau_max)
+        d = model.geometry.X[self.nodes] - self.point
+        rho = np.linalg.norm(d - np.outer(d @ self.axis, self.axis), axis=1)
+        self._start_reach(model, self.side * (rho - self.radius0))
 
     def radius(self, t: float) -> float:
         return self.radius0 + float(self.motion.displacement(t)[0])
@@ -366,6 +377,7 @@ class CylinderWall(_NodeSprings, CheckpointedTerm):
         total, axial, energy, dissipated, gmin = wall_kernels.cylinder_contact(
             self.nodes, state.x, self.x_prev, o[0], o[1], o[2], e[0], e[1], e[2], r, self.side, self.k,
             self.friction, self.cap, self.ft, state.force, self.gap, self.fn)
+        self._track_reach()
         self._work += 0.5 * (self._force + total) * (r - self._radius_prev) * self.side
         self._force = total
         self._axial = axial
