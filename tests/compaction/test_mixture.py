@@ -29,8 +29,9 @@ HARD_OVER_SOFT = 10.0
 #: grouping of elements per material (measured: the curves agree to the bit).
 SAME_PHYSICS_RTOL = 1e-12
 #: Final axial stress (MPa) and relative density of the 2x2x1 one-material run on main before
-#: mixtures (commit 06be938).
-SINGLE_MATERIAL_SIGMA_A = 3.164061514956018
+#: mixtures (commit 06be938); the stress re-pinned when the walls went to the mirror scale 2 and
+#: count only the springs within reach (h-sphere; 3.164061514956018 at walls 1, +6.9 %).
+SINGLE_MATERIAL_SIGMA_A = 3.381265092144803
 SINGLE_MATERIAL_DENSITY = 0.5170159194434132
 
 
