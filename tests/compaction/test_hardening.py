@@ -310,3 +310,20 @@ def test_cli_needs_a_target_or_thesis_not_both(tmp_path):
     f = tmp_path / "t.csv"
     f.write_text("relative_density,axial_stress\n0.6,1\n0.7,2\n")
     assert main(["calibrate", "hardening", str(f), "--thesis"]) == 2
+
+
+def test_density_range_keeps_the_rows_inside_it():
+    """``--density-range LO,HI`` (``TargetCurve.within``): the rows with LO <= rd <= HI of the
+    thesis target (0.686 ... 1.006), counted by hand from the Appendix's closed-die densities
+    (1015.55 ... 1427.185 kg/m^3 / 1480 for 0.68-0.97: 9 rows); fewer than two is an InputError."""
+    from mpfem.cli import main
+    from mpfem.compaction.hardening import thesis_closed_die_target
+
+    t = thesis_closed_die_target()
+    cut = t.within(0.68, 0.97)
+    assert cut.relative_density.size == 9
+    assert cut.relative_density[-1] == pytest.approx(1427.185 / 1480.0)
+    np.testing.assert_array_equal(cut.axial_stress, t.axial_stress[:9])
+    with pytest.raises(InputError, match="density-range"):
+        t.within(0.70, 0.72)
+    assert main(["calibrate", "hardening", "--thesis", "--density-range", "0.7"]) == 2

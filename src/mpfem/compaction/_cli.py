@@ -300,6 +300,8 @@ def register_hardening(subparsers) -> None:
                    "(MPa, Cauchy, compressive positive), optional lateral_stress")
     h.add_argument("--thesis", action="store_true", help="fit the thesis's MPFEM closed-die curve (Appendix) "
                    "instead of a TARGET.csv")
+    h.add_argument("--density-range", metavar="LO,HI", help="fit only the target rows with LO <= relative density "
+                   "<= HI (e.g. the densities the packing reaches)")
     h.add_argument("--packing", help="packing folder or packing.json (default: the embedded default packing)")
     h.add_argument("--path", help="loading path of the target (default closed-die)")
     h.add_argument("--config", metavar="FILE", help="compaction file (as mpfem compact --config); its hardening "
@@ -320,6 +322,12 @@ def _calibrate_hardening(args) -> int:
     if bool(args.target) == args.thesis:
         raise InputError("TARGET.csv", "give a target file or --thesis, not both or neither")
     target = thesis_closed_die_target() if args.thesis else read_target(args.target)
+    if args.density_range:
+        try:
+            lo, hi = (float(v) for v in args.density_range.split(","))
+        except ValueError:
+            raise InputError("--density-range", f"{args.density_range!r} is not LO,HI", "e.g. 0.68,0.97") from None
+        target = target.within(lo, hi)
     spec = spec_from_config(args.config, packing=args.packing, path=args.path)
     forward = CompactionForward(spec, workers=args.workers)
     say = (lambda line: print(line, file=sys.stderr, flush=True))

@@ -149,6 +149,18 @@ class TargetCurve:
                              f"packing's initial {rd0:.4g}; the model curve begins there",
                              f"drop the rows at relative density <= {rd0:.4g} or use a looser packing")
 
+    def within(self, lo: float, hi: float) -> "TargetCurve":
+        """The rows with ``lo <= relative_density <= hi`` (a fit over the densities a packing
+        reaches); fewer than two left is an ``InputError``."""
+        keep = (self.relative_density >= lo) & (self.relative_density <= hi)
+        if keep.sum() < 2:
+            raise InputError("--density-range", f"{lo:.4g},{hi:.4g} keeps {int(keep.sum())} of the target's "
+                             f"{keep.size} rows ({self.relative_density[0]:.4g} -> {self.relative_density[-1]:.4g})",
+                             "give a range that holds at least two target densities")
+        lateral = None if self.lateral_stress is None else self.lateral_stress[keep]
+        return TargetCurve(self.relative_density[keep], self.axial_stress[keep], lateral,
+                           source=f"{self.source or 'target'}, relative density {lo:.4g}-{hi:.4g}")
+
     def normalisers(self, values: np.ndarray) -> np.ndarray:
         return np.maximum(values, REL_FLOOR * values.max())
 
