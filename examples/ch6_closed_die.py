@@ -32,7 +32,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import Report, pyplot, run_main  # noqa: E402
 
 NAME = "ch6_closed_die"
-TARGET = {True: 0.55, False: 0.85}  # relative density
+#: relative density; full mode: the top of the range over which the law was identified on the
+#: thesis curve (the default packing completes every path to 0.97, docs/compaction.md)
+TARGET = {True: 0.55, False: 0.97}
+#: Thesis target rows the law was identified on (the shipped Appendix's closed die, relative
+#: density 0.686 -> 0.964; the default packing does not reach the last two, 0.979 and 1.006).
+THESIS_RANGE = (0.68, 0.97)
+#: The invented table that was the default before the identification (thesis-like shape,
+#: 40 -> 140 MPa at eps_p = 1), run in full mode for comparison.
+INVENTED_HARDENING = ((0.0, 40.0), (0.05, 52.0), (0.2, 75.0), (0.5, 105.0), (1.0, 140.0))
 FIELDS_EVERY = {True: 1000, False: 1000}  # steps
 TOL = {"density": 0.002, "energy": 0.02, "ke_ie": 0.05}
 SUMMARY_KEYS = ("status", "particles", "elements", "nodes", "steps", "dt", "dt_min", "added_mass_fraction",
@@ -91,13 +99,21 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
         rep.info(f"ALLKE/ALLIE over the second half {100 * s['max_ke_ie_ratio']:.1f} % (not checked at low density: "
                  "the internal energy of a loose packing is small while the particles rearrange)")
 
+    thesis = None if quick else thesis_comparison(rep, spec, m, out_dir)
+
     plt = pyplot()
     fig, axs = plt.subplots(1, 2, figsize=(10, 4))
-    axs[0].plot(rd, m["Sigma_a"], label="axial")
+    axs[0].plot(rd, m["Sigma_a"], label="axial" + ("" if quick else ", identified law (default)"))
     axs[0].plot(rd, m["Sigma_r"], label="lateral")
+    if thesis is not None:
+        axs[0].plot(thesis["target_rd_all"], thesis["target_all"], "ko", ms=4, mfc="none",
+                    label="thesis Appendix (MPFEM), all rows")
+        axs[0].plot(thesis["target_rd"], thesis["target"], "ko", ms=4, label="thesis rows fitted")
+        axs[0].plot(thesis["invented_rd"], thesis["invented_axial"], "C3--", label="axial, old invented table")
     axs[0].set_xlabel("relative density")
     axs[0].set_ylabel("Cauchy stress (MPa)")
-    axs[0].set_title("closed die, default packing (thesis Fig. 6-4)")
+    axs[0].set_title("closed die, default packing (thesis Fig. 6-4)" if quick else
+                     "closed die, default packing, against the thesis (Fig. 6-4)")
     axs[0].legend()
     e = res.result.history["energy"]
     t = res.result.history["time"]
@@ -117,7 +133,53 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
                         "axial_stress_final": s["axial_stress_final"], "lateral_stress_final": float(m["Sigma_r"][-1]),
                         "min_element_quality": s["min_element_quality"], "steps": s["steps"], "wall_s": wall,
                         "fields": str(pvd), "vtu_files": len(vtus), "plot": str(png)})
+    if thesis is not None:
+        rep.figures["thesis"] = {k: thesis[k] for k in ("rms_identified", "max_identified", "rms_invented",
+                                                         "max_invented", "curve")}
     return rep.result()
+
+
+def thesis_comparison(rep: Report, spec, macro: dict, out_dir: Path) -> dict:
+    """Full mode: the default job's axial stress (the identified law) and a run with the old
+    invented table against the thesis's closed-die curve, as the misfit the identification
+    minimised (``mpfem.compaction.hardening``: relative error, floored at REL_FLOOR of the
+    largest stress)."""
+    from dataclasses import replace
+
+    from mpfem.compaction import CompactionTest
+    from mpfem.compaction.cell import THESIS_PARTICLE_HARDENING
+    from mpfem.compaction.hardening import REL_FLOOR, thesis_closed_die_target
+
+    full = thesis_closed_die_target()
+    target = full.within(*THESIS_RANGE)
+    rep.info(f"identified law (the default): {THESIS_PARTICLE_HARDENING}")
+    t0 = time.perf_counter()
+    inv = CompactionTest(replace(spec, hardening=INVENTED_HARDENING, fields_every=0),
+                         out_dir=out_dir / "invented_law").run()
+    rep.info(f"old invented table {INVENTED_HARDENING}: {time.perf_counter() - t0:.0f} s")
+    norm = target.normalisers(target.axial_stress)
+    out = {"target_rd_all": full.relative_density, "target_all": full.axial_stress,
+           "target_rd": target.relative_density, "target": target.axial_stress,
+           "invented_rd": np.asarray(inv.macro["relative_density"]), "invented_axial": np.asarray(inv.macro["Sigma_a"])}
+    fits = {"identified": np.interp(target.relative_density, macro["relative_density"], macro["Sigma_a"]),
+            "invented": np.interp(target.relative_density, out["invented_rd"], out["invented_axial"])}
+    rep.info("thesis closed die against mpfem (axial Cauchy stress, MPa; misfit as the identification's, "
+             f"floor {REL_FLOOR:.0%} of the peak):")
+    rep.info(f"  {'rel. density':>12s} {'thesis':>8s} {'identified':>10s} {'misfit':>7s} {'invented':>9s} {'misfit':>7s}")
+    curve = []
+    for i, r in enumerate(target.relative_density):
+        e = {k: (f[i] - target.axial_stress[i]) / norm[i] for k, f in fits.items()}
+        rep.info(f"  {r:12.4f} {target.axial_stress[i]:8.2f} {fits['identified'][i]:10.2f} {100 * e['identified']:+6.1f}% "
+                 f"{fits['invented'][i]:9.2f} {100 * e['invented']:+6.1f}%")
+        curve.append({"relative_density": float(r), "axial_stress_target": float(target.axial_stress[i]),
+                      "axial_stress_identified": float(fits["identified"][i]),
+                      "axial_stress_invented": float(fits["invented"][i])})
+    for k, f in fits.items():
+        r = (f - target.axial_stress) / norm
+        out[f"rms_{k}"], out[f"max_{k}"] = float(np.sqrt(np.mean(r ** 2))), float(np.abs(r).max())
+        rep.info(f"  {k} law: rms misfit {100 * out[f'rms_{k}']:.2f} %, max {100 * out[f'max_{k}']:.2f} %")
+    out["curve"] = curve
+    return out
 
 
 if __name__ == "__main__":

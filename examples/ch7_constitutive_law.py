@@ -40,8 +40,12 @@ THESIS_PATH_NAMES = ("SR -1/6", "closed-die", "SR 1/6", "SR 1/3", "SR 1/2", "SR 
 #: all seven paths, so that each contour has more points than a free ellipse has parameters.
 CAMPAIGN = {
     True: {"n": 8, "subdivisions": 1, "paths": THESIS_PATH_NAMES, "to_density": 0.8},
-    False: {"n": None, "paths": THESIS_PATH_NAMES, "to_density": 0.85},  # None: the embedded default packing
+    # None: the embedded default packing, to the density it reaches (docs/compaction.md: every
+    # path completes to 0.97), at the Appendix's levels, for the prediction table
+    False: {"n": None, "paths": THESIS_PATH_NAMES, "to_density": 0.97, "thesis_levels": True},
 }
+#: The path whose die curve identified the hardening law (a fit, not a prediction).
+CALIBRATION_PATH = "Closed die"
 BOUND_FACTOR = 5.0  # a fitted semi-axis beyond this many times the data's largest stress is degenerate
 CLOSED_DIE_RATIO = 1.2  # thesis §7.2 (Cauchy radial/axial 1/3)
 TOL = {"thesis_rms": 0.05, "printed_rms": 0.20, "constraint": 1e-6, "campaign_rms": 0.10, "energy": 0.02}
@@ -52,7 +56,7 @@ def run_campaign(out: Path, cfg: dict, rep: Report) -> tuple[Path, dict]:
     each path with ``mpfem.compaction.campaign.run_path`` (one after the other: the machine is
     shared), write ``cwd_table.csv`` with ``write_table``."""
     from mpfem.compaction import CompactionSpec
-    from mpfem.compaction.campaign import THESIS_LEVELS, run_path, slug, write_table
+    from mpfem.compaction.campaign import THESIS_LEVELS, completed, run_path, slug, write_table
     from mpfem.compaction.path import LoadingPath
     from mpfem.io.history import read_history
     from mpfem.mesh.packing import mesh_packing, random_packing
@@ -72,7 +76,13 @@ def run_campaign(out: Path, cfg: dict, rep: Report) -> tuple[Path, dict]:
     for p in cfg["paths"]:
         name = LoadingPath.parse(p).name
         spec = CompactionSpec(packing=str(folder), path=p, to_density=cfg["to_density"])
-        runs[name] = run_path(spec.to_json(), str(out / slug(name)))
+        done = completed(out / slug(name)) if cfg["n"] is None else None
+        if done is not None and same_physics(spec, out / slug(name) / "compaction.json"):
+            # the same run finished before (e.g. by `mpfem campaign`, docs/examples.md): reused
+            runs[name] = {k: done[k] for k in ("path", "status", "relative_density_final", "axial_stress_final",
+                                                "wall_s", "energy_balance_error", "max_ke_ie_ratio", "steps")}
+        else:
+            runs[name] = run_path(spec.to_json(), str(out / slug(name)))
         history, _ = read_history(out / slug(name) / "compact.h5")
         final_cwd[name] = float(np.asarray(history["macro"]["complementary_work"])[-1])
         r = runs[name]
@@ -80,12 +90,26 @@ def run_campaign(out: Path, cfg: dict, rep: Report) -> tuple[Path, dict]:
                  f"{r['axial_stress_final']:.1f} MPa, final cwd {final_cwd[name]:.2f} MJ/m^3, energy balance "
                  f"{100 * r['energy_balance_error']:.3f} %, ALLKE/ALLIE {100 * r['max_ke_ie_ratio']:.1f} %")
         names.append(name)
-    reach = min(final_cwd.values())
+    reach = (max if cfg.get("thesis_levels") else min)(final_cwd.values())
     levels = [float(v) for v in THESIS_LEVELS if v < 0.98 * reach]
     if len(levels) < 3:
         levels = [round(float(x), 3) for x in np.linspace(0.2, 0.9, 4) * reach]
     rep.info(f"equal-work levels (MJ/m^3): {levels}")
     return write_table(out, names, levels), runs
+
+
+#: Spec keys that do not change a run's curve (output and bookkeeping), ignored when a finished
+#: run is reused; the packing is checked by its initial density instead (None and the default
+#: packing's folder are the same packing).
+OUTPUT_KEYS = ("packing", "fields_every", "checkpoint_every", "threads", "history_every", "quiet")
+
+
+def same_physics(spec, compaction_json: Path) -> bool:
+    """Whether the run whose spec is ``compaction_json`` is ``spec`` up to output settings."""
+    import json
+
+    a, b = json.loads(spec.to_json()), json.loads(compaction_json.read_text())
+    return all(a.get(k) == b.get(k) for k in set(a) | set(b) if k not in OUTPUT_KEYS)
 
 
 def fit_and_report(label: str, data, rep: Report):
@@ -109,6 +133,9 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     campaign = campaign_part(rep, out_dir, CAMPAIGN[quick], sets, pngs)
     print_parameters(rep, sets)
     pngs.append(plot_functions(out_dir / "cocks_sinka_functions.png", sets, campaign["data"]))
+    if csv is not None and not quick:
+        rep.figures["prediction"] = prediction_part(rep, out_dir, campaign["table"], csv)
+        pngs.append(plot_both(out_dir / "cocks_sinka_thesis_vs_mpfem.png", sets, csv, campaign["data"]))
     rep.info("plots: " + ", ".join(str(p) for p in pngs))
     rep.figures.update({"campaign_rms": campaign["free_report"].rms_radial_error,
                         "campaign_constrained_rms": campaign["constrained_report"].rms_radial_error,
@@ -224,6 +251,100 @@ def print_parameters(rep, sets: dict) -> None:
     for label, (params, _) in sets.items():
         rep.info(f"  {label:15s} A {np.round(params.A(w), 1)}  B {np.round(params.B(w), 1)}  "
                  f"C {np.round(params.C(w), 1)}")
+
+
+def read_rows(csv: Path) -> dict:
+    """{(test, level): row} of an equal-work table (thesis layout), numbers as floats."""
+    import csv as csvmod
+
+    out = {}
+    with open(csv, newline="") as f:
+        for row in csvmod.DictReader(f):
+            out[(row["test"], float(row["cwd_level"]))] = {k: (v if k == "test" else float(v)) for k, v in row.items()}
+    return out
+
+
+def prediction_part(rep, out_dir: Path, table: Path, appendix: Path) -> dict:
+    """4. mpfem's campaign against the Appendix at equal complementary work: per path and level,
+    relative density and Kirchhoff T_e, T_h of both, and the errors of mpfem. The stress errors
+    are divided by the Appendix's |T| = (T_e^2 + T_h^2)^1/2 at that point (T_e of the iso path
+    and T_h of SR -1/6 are near zero, a relative error of each would be meaningless). The closed
+    die is the calibration path (its error is a fit's); the other six are predictions."""
+    from mpfem.compaction.cell import THESIS_PARTICLE
+
+    solid = THESIS_PARTICLE["density"] * 1e12  # t/mm^3 -> kg/m^3
+    mine, thesis = read_rows(table), read_rows(appendix)
+    lines = ["test,cwd_level,rd_mpfem,rd_thesis,T_e_mpfem,T_e_thesis,T_h_mpfem,T_h_thesis,err_rd,err_T_e,err_T_h"]
+    rep.info("prediction (mpfem with the identified law against the Appendix, equal complementary work; "
+             "errors of T_e, T_h relative to the Appendix's |T|):")
+    rep.info(f"  {'path':10s} {'level':>5s} {'rd mpfem':>8s} {'thesis':>7s} {'T_e mpfem':>9s} {'thesis':>7s} "
+             f"{'err':>6s} {'T_h mpfem':>9s} {'thesis':>7s} {'err':>6s}")
+    summary = {}
+    for name in THESIS_PATH_NAMES:
+        from mpfem.compaction.path import LoadingPath
+
+        test = LoadingPath.parse(name).name
+        levels = sorted(lv for (t, lv) in mine if t == test and (t, lv) in thesis)
+        errs = []
+        for lv in levels:
+            m, t = mine[(test, lv)], thesis[(test, lv)]
+            norm = float(np.hypot(t["T_ke"], t["T_kh"]))
+            e = (m["density"] / solid - t["density"] / solid, (m["T_ke"] - t["T_ke"]) / norm,
+                 (m["T_kh"] - t["T_kh"]) / norm)
+            errs.append(e)
+            rep.info(f"  {test:10s} {lv:5g} {m['density'] / solid:8.3f} {t['density'] / solid:7.3f} {m['T_ke']:9.2f} "
+                     f"{t['T_ke']:7.2f} {100 * e[1]:+5.0f}% {m['T_kh']:9.2f} {t['T_kh']:7.2f} {100 * e[2]:+5.0f}%")
+            lines.append(f"{test},{lv:g},{m['density'] / solid:.5g},{t['density'] / solid:.5g},{m['T_ke']:.5g},"
+                         f"{t['T_ke']:.5g},{m['T_kh']:.5g},{t['T_kh']:.5g},{e[0]:.4g},{e[1]:.4g},{e[2]:.4g}")
+        if errs:
+            a = np.asarray(errs)
+            summary[test] = {"levels": levels, "role": "fit" if test == CALIBRATION_PATH else "prediction",
+                             "mean_err_rd": float(a[:, 0].mean()), "rms_err_T_e": float(np.sqrt(np.mean(a[:, 1] ** 2))),
+                             "rms_err_T_h": float(np.sqrt(np.mean(a[:, 2] ** 2)))}
+    rep.info("  per path (rms of the errors over its levels; rd: mean difference):")
+    for test, d in summary.items():
+        rep.info(f"  {test:10s} {d['role']:10s} levels {min(d['levels']):g}-{max(d['levels']):g} MJ/m^3: rd "
+                 f"{d['mean_err_rd']:+.3f}, T_e {100 * d['rms_err_T_e']:.0f} %, T_h {100 * d['rms_err_T_h']:.0f} %")
+    out = out_dir / "prediction.csv"
+    out.write_text("\n".join(lines) + "\n")
+    rep.check("prediction", len(summary) == len(THESIS_PATH_NAMES),
+              f"every path shares at least one complementary-work level with the Appendix ({len(summary)} of "
+              f"{len(THESIS_PATH_NAMES)}); table in {out}")
+    return summary
+
+
+def plot_both(png: Path, sets: dict, appendix: Path, cdata) -> Path:
+    """Fig. 7-3 for both: the free Cocks-Sinka fits of the Appendix (dashed) and of mpfem's
+    campaign (solid) at the levels both reach, with both data sets (open: thesis, filled: mpfem)."""
+    from mpfem.fit import load_cocks_sinka_data
+
+    tdata = load_cocks_sinka_data(appendix)
+    common = [lv for lv in np.unique(cdata.level) if np.any(tdata.level == lv)]
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    colours = plt.get_cmap("viridis")(np.linspace(0.0, 0.9, max(len(common), 1)))
+    for lv, colour in zip(common, colours):
+        for label, data, ls in (("thesis free", tdata, "--"), ("campaign free", cdata, "-")):
+            w = float(np.mean(data.cwd[data.level == lv]))
+            th, te = sets[label][0].contour(w, 181)
+            ax.plot(th, te, ls, color=colour, lw=1.1, label=f"{lv:g} MJ/m³" if ls == "-" else None)
+            m = data.level == lv
+            ax.plot(data.T_h[m], data.T_e[m], "o", ms=4, color=colour, mfc="none" if ls == "--" else colour)
+    ax.plot([], [], "k--", label="thesis Appendix, fit (open: data)")
+    ax.plot([], [], "k-", label="mpfem, identified law, fit (filled: data)")
+    top = max(float(cdata.T_h.max()), float(cdata.T_e.max()),
+              max((float(tdata.T_h[tdata.level == lv].max()) for lv in common), default=0.0))
+    ax.set_xlim(0.0, 1.1 * top)
+    ax.set_ylim(0.0, 1.1 * top)
+    ax.set_xlabel("Kirchhoff hydrostatic stress $T_h$ (MPa)")
+    ax.set_ylabel("Kirchhoff effective stress $T_e$ (MPa)")
+    ax.set_title("Equal complementary work: thesis (dashed) and mpfem (solid) (Fig. 7-3)")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
 
 
 def plot_functions(png: Path, sets: dict, cdata) -> Path:
