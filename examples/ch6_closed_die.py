@@ -36,11 +36,9 @@ NAME = "ch6_closed_die"
 #: thesis curve (the default packing completes every path to 0.97, docs/compaction.md)
 TARGET = {True: 0.55, False: 0.97}
 #: Thesis target rows the law was identified on (the shipped Appendix's closed die, relative
-#: density 0.686 -> 0.964; the default packing does not reach the last two, 0.979 and 1.006).
+#: density 0.686 -> 0.964; the last two, 0.979 and 1.006, lie beyond 0.97, the density to which
+#: every path of the default packing is known to complete).
 THESIS_RANGE = (0.68, 0.97)
-#: The invented table that was the default before the identification (thesis-like shape,
-#: 40 -> 140 MPa at eps_p = 1), run in full mode for comparison.
-INVENTED_HARDENING = ((0.0, 40.0), (0.05, 52.0), (0.2, 75.0), (0.5, 105.0), (1.0, 140.0))
 FIELDS_EVERY = {True: 1000, False: 1000}  # steps
 TOL = {"density": 0.002, "energy": 0.02, "ke_ie": 0.05}
 SUMMARY_KEYS = ("status", "particles", "elements", "nodes", "steps", "dt", "dt_min", "added_mass_fraction",
@@ -148,6 +146,8 @@ def thesis_comparison(rep: Report, spec, macro: dict, out_dir: Path) -> dict:
 
     from mpfem.compaction import CompactionTest
     from mpfem.compaction.cell import THESIS_PARTICLE_HARDENING
+    # the invented table that was the default before the identification, and its starting shape
+    from mpfem.compaction.hardening import INITIAL_SHAPE as INVENTED_HARDENING
     from mpfem.compaction.hardening import REL_FLOOR, thesis_closed_die_target
 
     full = thesis_closed_die_target()

@@ -316,8 +316,8 @@ def register_hardening(subparsers) -> None:
 
 
 def _calibrate_hardening(args) -> int:
-    from mpfem.compaction.hardening import (CompactionForward, identify_hardening, read_target, spec_from_config,
-                                            thesis_closed_die_target)
+    from mpfem.compaction.hardening import (CompactionForward, config_hardening, identify_hardening, read_target,
+                                            spec_from_config, thesis_closed_die_target)
 
     if bool(args.target) == args.thesis:
         raise InputError("TARGET.csv", "give a target file or --thesis, not both or neither")
@@ -333,7 +333,7 @@ def _calibrate_hardening(args) -> int:
     say = (lambda line: print(line, file=sys.stderr, flush=True))
     try:
         fit = identify_hardening(target, forward, rows=args.rows, yield_stress=args.yield_stress,
-                                 initial=spec.hardening, max_runs=args.max_runs, progress=say)
+                                 initial=config_hardening(args.config), max_runs=args.max_runs, progress=say)
     finally:
         forward.close()
     files = fit.write(args.out)

@@ -18,8 +18,7 @@ Residual at each target density rho_i (relative misfit, compressive positive):
 
 Method (docs/fit.md gives the defence and measured costs):
 
-1. Warm start. One run with the initial table (default: the shape of
-   ``THESIS_PARTICLE_HARDENING``). The die stress is nearly proportional to a uniform scaling of
+1. Warm start. One run with the initial table (default ``INITIAL_SHAPE``). The die stress is nearly proportional to a uniform scaling of
    the table (exactly for rigid-plastic particles, whose plastic strains are set by the
    kinematics), so the least-squares scale ``c`` of that one run's curve against the target
    scales the table. The same run's element plastic strains fix the table's strain axis:
@@ -100,6 +99,11 @@ DEFAULT_MAX_RUNS = 40
 #: covers the target (history rows are written every few steps).
 DENSITY_MARGIN = 0.005
 TARGET_COLUMNS = ("relative_density", "axial_stress")
+#: Starting shape of a fit when no compaction file gives a hardening table (eps_p, MPa): the
+#: invented table that was mpfem's default before the identification on the thesis curve
+#: (40 MPa, hardening to 3.5x at eps_p = 1); the shipped default
+#: (``THESIS_PARTICLE_HARDENING``) was identified from it, so the command is reproducible.
+INITIAL_SHAPE = ((0.0, 40.0), (0.05, 52.0), (0.2, 75.0), (0.5, 105.0), (1.0, 140.0))
 
 
 # -- the target -------------------------------------------------------------------------------
@@ -213,6 +217,14 @@ def spec_from_config(config: str | Path | None = None, *, packing: str | None = 
     if path is not None:
         kwargs["path"] = path
     return CompactionSpec(**kwargs)
+
+
+def config_hardening(config: str | Path | None):
+    """The ``[material] hardening`` table of the compaction file, or None when it sets none
+    (the fit then starts from ``INITIAL_SHAPE``, not from the shipped default)."""
+    from mpfem.compaction.config import read_config
+
+    return read_config(config)["spec"].get("hardening") if config is not None else None
 
 
 def thesis_closed_die_target() -> TargetCurve:
@@ -426,13 +438,11 @@ def identify_hardening(target: TargetCurve, forward, rows: int = DEFAULT_ROWS, y
     ``forward(tables, done) -> list[ForwardRun]`` runs the model for each table (``done(k, run)``
     as each ends); ``CompactionForward`` is the MPFEM one, ``forward.prepare(target)`` is called
     first if it exists and ``forward.E`` (MPa), if present, bounds the yield stress.
-    ``initial``: table whose shape starts the fit (default ``THESIS_PARTICLE_HARDENING``);
+    ``initial``: table whose shape starts the fit (default ``INITIAL_SHAPE``);
     ``yield_stress`` fixes the first row (MPa); ``goal_rms`` ends the fit once the rms misfit is
     below it; ``progress(line)`` receives one line per run.
     """
     from scipy.optimize import least_squares
-
-    from mpfem.compaction.cell import THESIS_PARTICLE_HARDENING
 
     if rows < 1:
         raise InputError("--rows", f"need at least one row, got {rows}")
@@ -467,7 +477,7 @@ def identify_hardening(target: TargetCurve, forward, rows: int = DEFAULT_ROWS, y
         return [residual_of(r) for r in runs]
 
     # 1. warm start: the initial shape, scaled and put on the strain axis the runs reach
-    table = np.asarray(initial if initial is not None else THESIS_PARTICLE_HARDENING, dtype=np.float64)
+    table = np.asarray(initial if initial is not None else INITIAL_SHAPE, dtype=np.float64)
     if yield_stress is not None:
         table = np.column_stack([table[:, 0], table[:, 1] * (yield_stress / table[0, 1])])
     E = getattr(forward, "E", None)
