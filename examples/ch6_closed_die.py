@@ -2,18 +2,26 @@
 
 The embedded default packing (27 irregular granules, 18.8 k tets, relative density 0.45 in a
 2.7 x 2.7 x 2.8 mm box) is compacted in six rigid frictionless walls with zero lateral strain,
-the particles being the thesis's Table 6-2 MCC (E = 1300 MPa, nu = 0.35, rho = 1480 kg/m³,
-sigma_y = 40 MPa) with the hardening law ``THESIS_PARTICLE_HARDENING`` (the thesis's Fig. 6-1
-is not tabulated; this table starts at 40 MPa and hardens to 3.5x at eps_p = 1), Coulomb friction
-0.2 between particles (Table 6-2), mass scaling to 2e-7 s.
+the particles being the thesis's Table 6-2 MCC (E = 1300 MPa, nu = 0.35, rho = 1480 kg/m³)
+with the default hardening law ``THESIS_PARTICLE_HARDENING``, identified on the thesis's own
+closed-die curve with this packing (the thesis's Fig. 6-1 is not tabulated):
 
-Outputs (``mpfem-out/ch6_closed_die/``): the stress–density curve (``stress_density_ch6.png``
+    mpfem calibrate hardening --thesis --density-range 0.68,0.97 --json --out mpfem-out/ident27
+
+(30 runs, 2083 s on 2 loaded cores, rms misfit 0.45 %, max 0.94 %; docs/fit.md), Coulomb
+friction 0.2 between particles (Table 6-2), mass scaling to 2e-7 s. Full mode does not repeat
+the identification: it runs the identified law (the default) and the invented table it started
+from (``hardening.INITIAL_SHAPE``) to 0.97 and prints both against the thesis curve, with the
+misfit the identification minimised.
+
+Outputs (``mpfem-out/ch6_closed_die/``): the stress–density curve (``stress_density_ch6.png``,
+in full mode with the thesis curve and the invented table's curve
 and ``curve.csv``), the path in Kirchhoff stress space, the energies (``energies.png``), field
 output for ParaView (``fields/fields.pvd``: displacement, velocity, von Mises, mean stress,
 equivalent plastic strain, part id), ``compact.h5`` and ``summary.json``; the run summary is
 printed.
 
-Checks: the target relative density is reached (0.85, quick 0.55); energy balance error < 2 %;
+Checks: the target relative density is reached (0.97, quick 0.55); energy balance error < 2 %;
 no inverted element (minimum quality > 0); the axial stress rises with density; lateral stress
 below axial; field files written; full mode also quasi-static (ALLKE/ALLIE < 5 % over the
 second half). Measured on two busy cores: quick about 20 s (5 239 steps), full about 95 s
@@ -148,7 +156,7 @@ def thesis_comparison(rep: Report, spec, macro: dict, out_dir: Path) -> dict:
     from mpfem.compaction.cell import THESIS_PARTICLE_HARDENING
     # the invented table that was the default before the identification, and its starting shape
     from mpfem.compaction.hardening import INITIAL_SHAPE as INVENTED_HARDENING
-    from mpfem.compaction.hardening import REL_FLOOR, thesis_closed_die_target
+    from mpfem.compaction.hardening import ACCEPT_MAX_REL_ERROR, REL_FLOOR, thesis_closed_die_target
 
     full = thesis_closed_die_target()
     target = full.within(*THESIS_RANGE)
@@ -178,6 +186,10 @@ def thesis_comparison(rep: Report, spec, macro: dict, out_dir: Path) -> dict:
         r = (f - target.axial_stress) / norm
         out[f"rms_{k}"], out[f"max_{k}"] = float(np.sqrt(np.mean(r ** 2))), float(np.abs(r).max())
         rep.info(f"  {k} law: rms misfit {100 * out[f'rms_{k}']:.2f} %, max {100 * out[f'max_{k}']:.2f} %")
+    rep.check("thesis_curve", out["max_identified"] <= ACCEPT_MAX_REL_ERROR,
+              f"the default (identified) law follows the thesis's closed-die curve {THESIS_RANGE[0]}-"
+              f"{THESIS_RANGE[1]}: max misfit {100 * out['max_identified']:.2f} % (<= the identification's "
+              f"acceptance {100 * ACCEPT_MAX_REL_ERROR:.0f} %)")
     out["curve"] = curve
     return out
 

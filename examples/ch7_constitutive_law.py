@@ -7,11 +7,18 @@ campaign mpfem runs itself.
    ``$MPFEM_SHARED_DATA`` and in ``../shared/data`` next to the repository; without it this part
    is skipped with a note.
 2. A campaign: a generated packing of 8 coarse granules (quick) or the embedded 27-granule default
-   packing (full) compacted along the 7 thesis paths (to relative density 0.8 quick, 0.85 full)
-   with the Table 6-2 particle, the
+   packing (full) compacted along the 7 thesis paths (to relative density 0.8 quick, 0.97 full)
+   with the Table 6-2 particle and the default hardening law (identified on the thesis's
+   closed-die curve, ``mpfem calibrate hardening --thesis``; docs/fit.md), the
    equal-complementary-work table mpfem writes (``cwd_table.csv``, the Appendix layout) and the
-   same fits on it. Its levels are the thesis levels the runs reach, or four levels below the
-   smallest final Ω̄ when they reach fewer than three.
+   same fits on it. Its levels are the thesis levels the runs reach (quick: every run; full: any
+   run), or four levels below the smallest final Ω̄ when they reach fewer than three. Full mode
+   reuses a path whose folder holds a finished run of the same spec (``mpfem campaign --to-density
+   0.97 --out mpfem-out/ch7_constitutive_law/campaign`` makes them, 2 at a time).
+4. Full mode, the prediction: per path and Appendix level, relative density and T_e, T_h of
+   mpfem against the Appendix (``prediction.csv``; closed die is the calibration, the other six
+   are predictions), and both free Cocks–Sinka fits' contours on one figure
+   (``cocks_sinka_thesis_vs_mpfem.png``, Fig. 7-3 style).
 3. Fig. 7-3 (contours and data in (T_h, T_e)) and Fig. 7-4 (A, B, C against Ω̄ with per-level
    free ellipses) for both data sets, and the parameters side by side.
 
@@ -108,7 +115,11 @@ def same_physics(spec, compaction_json: Path) -> bool:
     """Whether the run whose spec is ``compaction_json`` is ``spec`` up to output settings."""
     import json
 
+    from mpfem.compaction.path import LoadingPath
+
     a, b = json.loads(spec.to_json()), json.loads(compaction_json.read_text())
+    for d in (a, b):  # "closed-die" and "Closed die" are one path
+        d["path"] = LoadingPath.parse(d["path"]).name
     return all(a.get(k) == b.get(k) for k in set(a) | set(b) if k not in OUTPUT_KEYS)
 
 
