@@ -146,6 +146,7 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     pngs.append(plot_functions(out_dir / "cocks_sinka_functions.png", sets, campaign["data"]))
     if csv is not None and not quick:
         rep.figures["prediction"] = prediction_part(rep, out_dir, campaign["table"], csv)
+        rep.figures["prediction_at_density"] = density_part(rep, out_dir, campaign["table"].parent, csv)
         pngs.append(plot_both(out_dir / "cocks_sinka_thesis_vs_mpfem.png", sets, csv, campaign["data"]))
     rep.info("plots: " + ", ".join(str(p) for p in pngs))
     rep.figures.update({"campaign_rms": campaign["free_report"].rms_radial_error,
@@ -321,6 +322,53 @@ def prediction_part(rep, out_dir: Path, table: Path, appendix: Path) -> dict:
     rep.check("prediction", len(summary) == len(THESIS_PATH_NAMES),
               f"every path shares at least one complementary-work level with the Appendix ({len(summary)} of "
               f"{len(THESIS_PATH_NAMES)}); table in {out}")
+    return summary
+
+
+def density_part(rep, out_dir: Path, campaign: Path, appendix: Path) -> dict:
+    """4b. The same comparison at the Appendix's densities (mpfem's histories interpolated there),
+    which does not depend on how each code counts complementary work: the Appendix's Ω̄ is not
+    the ∫ E : dT of its own T and density columns (on the iso path its level 5 exceeds the
+    bound E_v T_h = 4.16 MJ/m³ that those columns allow; docs/examples.md), so equal Ω̄ pairs
+    states at different densities. Errors relative to the Appendix's |T| as above; Ω̄ of both."""
+    from mpfem.compaction.campaign import slug
+    from mpfem.compaction.cell import THESIS_PARTICLE
+    from mpfem.compaction.path import LoadingPath
+    from mpfem.io.history import read_history
+
+    solid = THESIS_PARTICLE["density"] * 1e12  # kg/m^3
+    thesis = read_rows(appendix)
+    lines = ["test,relative_density,T_e_mpfem,T_e_thesis,T_h_mpfem,T_h_thesis,cwd_mpfem,cwd_thesis,err_T_e,err_T_h"]
+    rep.info("prediction at equal relative density (the Appendix's densities up to the runs' end):")
+    rep.info(f"  {'path':10s} {'rd':>6s} {'T_e mpfem':>9s} {'thesis':>7s} {'err':>6s} {'T_h mpfem':>9s} {'thesis':>7s} "
+             f"{'err':>6s} {'cwd mpfem':>9s} {'thesis':>7s}")
+    summary = {}
+    for name in THESIS_PATH_NAMES:
+        test = LoadingPath.parse(name).name
+        history, _ = read_history(campaign / slug(test) / "compact.h5")
+        m = {k: np.asarray(v) for k, v in history["macro"].items()}
+        errs = []
+        for (t, lv), row in sorted(thesis.items(), key=lambda kv: kv[0][1]):
+            rd = row["density"] / solid
+            if t != test or rd > m["relative_density"][-1]:
+                continue
+            te, th, cw = (float(np.interp(rd, m["relative_density"], m[k])) for k in ("T_e", "T_h", "complementary_work"))
+            norm = float(np.hypot(row["T_ke"], row["T_kh"]))
+            e = ((te - row["T_ke"]) / norm, (th - row["T_kh"]) / norm)
+            errs.append(e)
+            rep.info(f"  {test:10s} {rd:6.3f} {te:9.2f} {row['T_ke']:7.2f} {100 * e[0]:+5.0f}% {th:9.2f} {row['T_kh']:7.2f} "
+                     f"{100 * e[1]:+5.0f}% {cw:9.2f} {row['cwd']:7.2f}")
+            lines.append(f"{test},{rd:.5g},{te:.5g},{row['T_ke']:.5g},{th:.5g},{row['T_kh']:.5g},{cw:.5g},{row['cwd']:.5g},"
+                         f"{e[0]:.4g},{e[1]:.4g}")
+        if errs:
+            a = np.asarray(errs)
+            summary[test] = {"role": "fit" if test == CALIBRATION_PATH else "prediction", "points": len(errs),
+                             "mean_err_T_e": float(a[:, 0].mean()), "mean_err_T_h": float(a[:, 1].mean())}
+    rep.info("  per path (mean error over its points, relative to |T|):")
+    for test, d in summary.items():
+        rep.info(f"  {test:10s} {d['role']:10s} {d['points']:2d} points: T_e {100 * d['mean_err_T_e']:+.0f} %, "
+                 f"T_h {100 * d['mean_err_T_h']:+.0f} %")
+    (out_dir / "prediction_at_density.csv").write_text("\n".join(lines) + "\n")
     return summary
 
 
