@@ -29,8 +29,10 @@ HARD_OVER_SOFT = 10.0
 #: grouping of elements per material (measured: the curves agree to the bit).
 SAME_PHYSICS_RTOL = 1e-12
 #: Final axial stress (MPa) and relative density of the 2x2x1 one-material run on main before
-#: mixtures (commit 06be938).
-SINGLE_MATERIAL_SIGMA_A = 3.164061514956018
+#: mixtures (commit 06be938), the stress re-pinned when the default hardening table became the
+#: identified one (commit 9b8a824): with the earlier table (hardening.INITIAL_SHAPE) the run
+#: still gives 06be938's 3.164061514956018 MPa, the same bits (checked then).
+SINGLE_MATERIAL_SIGMA_A = 2.004588232815528
 SINGLE_MATERIAL_DENSITY = 0.5170159194434132
 
 
