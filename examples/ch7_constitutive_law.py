@@ -352,7 +352,8 @@ def density_part(rep, out_dir: Path, campaign: Path, appendix: Path) -> dict:
             rd = row["density"] / solid
             if t != test or rd > m["relative_density"][-1]:
                 continue
-            te, th, cw = (float(np.interp(rd, m["relative_density"], m[k])) for k in ("T_e", "T_h", "complementary_work"))
+            te, th, cw = (float(np.interp(rd, m["relative_density"], m[k]))
+                          for k in ("T_e", "T_h", "complementary_work"))
             norm = float(np.hypot(row["T_ke"], row["T_kh"]))
             e = ((te - row["T_ke"]) / norm, (th - row["T_kh"]) / norm)
             errs.append(e)

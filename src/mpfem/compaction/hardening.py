@@ -18,8 +18,8 @@ Residual at each target density rho_i (relative misfit, compressive positive):
 
 Method (docs/fit.md gives the defence and measured costs):
 
-1. Warm start. One run with the initial table (default ``INITIAL_SHAPE``). The die stress is nearly proportional to a uniform scaling of
-   the table (exactly for rigid-plastic particles, whose plastic strains are set by the
+1. Warm start. One run with the initial table (default ``INITIAL_SHAPE``). The die stress is
+   nearly proportional to a uniform scaling of the table (exactly for rigid-plastic particles, whose plastic strains are set by the
    kinematics), so the least-squares scale ``c`` of that one run's curve against the target
    scales the table. The same run's element plastic strains fix the table's strain axis:
    ``eps_k = eps_max (k / (N - 1))^2`` with ``eps_max`` the ``EPS_QUANTILE`` quantile of the
