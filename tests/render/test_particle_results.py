@@ -8,10 +8,13 @@ from mpfem.post.particles import enclosed_volumes
 
 #: Share of the top reaction by which the force across a horizontal cut may differ from it: the
 #: reaction itself fluctuates by ~1 % between rows and the top and bottom walls differ by up to
-#: 1.7 % over the last quarter of this run (measured; the test checks it stays below
-#: DYNAMIC_NOISE_MAX), the inertia of the upper layer being of the same order.
+#: 5.1 % over the last quarter of this run (measured; the test checks it stays below
+#: DYNAMIC_NOISE_MAX), the inertia of the upper layer being of the same order. Measured with the
+#: identified default hardening law (commit 9b8a824): its 19 MPa initial yield roughly halves
+#: the final reaction (8.3 N, against 14.9 N with the earlier invented law, whose run measured
+#: 1.7 % and was bounded by 2 %); the cut then agreed to 0.12 % (0.41 % before).
 CUT_TOLERANCE = 0.05
-DYNAMIC_NOISE_MAX = 0.02
+DYNAMIC_NOISE_MAX = 0.06
 
 
 def test_coordination_of_a_simple_cubic_cluster_is_its_geometric_count(cluster_run):
