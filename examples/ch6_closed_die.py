@@ -24,8 +24,9 @@ printed.
 Checks: the target relative density is reached (0.97, quick 0.55); energy balance error < 2 %;
 no inverted element (minimum quality > 0); the axial stress rises with density; lateral stress
 below axial; field files written; full mode also quasi-static (ALLKE/ALLIE < 5 % over the
-second half). Measured on two busy cores: quick about 20 s (5 239 steps), full about 95 s
-(17 031 steps).
+second half); full mode also the thesis curve (max misfit of the default law <= 5 %, the
+identification's acceptance). Measured on two busy cores (load 15-30): quick 21 s (4 148
+steps), full 159 s (18 278 steps) plus 166 s for the invented-law run.
 """
 
 from __future__ import annotations
