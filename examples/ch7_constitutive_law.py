@@ -7,11 +7,18 @@ campaign mpfem runs itself.
    ``$MPFEM_SHARED_DATA`` and in ``../shared/data`` next to the repository; without it this part
    is skipped with a note.
 2. A campaign: a generated packing of 8 coarse granules (quick) or the embedded 27-granule default
-   packing (full) compacted along the 7 thesis paths (to relative density 0.8 quick, 0.85 full)
-   with the Table 6-2 particle, the
+   packing (full) compacted along the 7 thesis paths (to relative density 0.8 quick, 0.97 full)
+   with the Table 6-2 particle and the default hardening law (identified on the thesis's
+   closed-die curve, ``mpfem calibrate hardening --thesis``; docs/fit.md), the
    equal-complementary-work table mpfem writes (``cwd_table.csv``, the Appendix layout) and the
-   same fits on it. Its levels are the thesis levels the runs reach, or four levels below the
-   smallest final Ω̄ when they reach fewer than three.
+   same fits on it. Its levels are the thesis levels the runs reach (quick: every run; full: any
+   run), or four levels below the smallest final Ω̄ when they reach fewer than three. Full mode
+   reuses a path whose folder holds a finished run of the same spec (``mpfem campaign --to-density
+   0.97 --out mpfem-out/ch7_constitutive_law/campaign`` makes them, 2 at a time).
+4. Full mode, the prediction: per path and Appendix level, relative density and T_e, T_h of
+   mpfem against the Appendix (``prediction.csv``; closed die is the calibration, the other six
+   are predictions), and both free Cocks–Sinka fits' contours on one figure
+   (``cocks_sinka_thesis_vs_mpfem.png``, Fig. 7-3 style).
 3. Fig. 7-3 (contours and data in (T_h, T_e)) and Fig. 7-4 (A, B, C against Ω̄ with per-level
    free ellipses) for both data sets, and the parameters side by side.
 
@@ -40,8 +47,12 @@ THESIS_PATH_NAMES = ("SR -1/6", "closed-die", "SR 1/6", "SR 1/3", "SR 1/2", "SR 
 #: all seven paths, so that each contour has more points than a free ellipse has parameters.
 CAMPAIGN = {
     True: {"n": 8, "subdivisions": 1, "paths": THESIS_PATH_NAMES, "to_density": 0.8},
-    False: {"n": None, "paths": THESIS_PATH_NAMES, "to_density": 0.85},  # None: the embedded default packing
+    # None: the embedded default packing, to the density it reaches (docs/compaction.md: every
+    # path completes to 0.97), at the Appendix's levels, for the prediction table
+    False: {"n": None, "paths": THESIS_PATH_NAMES, "to_density": 0.97, "thesis_levels": True},
 }
+#: The path whose die curve identified the hardening law (a fit, not a prediction).
+CALIBRATION_PATH = "Closed die"
 BOUND_FACTOR = 5.0  # a fitted semi-axis beyond this many times the data's largest stress is degenerate
 CLOSED_DIE_RATIO = 1.2  # thesis §7.2 (Cauchy radial/axial 1/3)
 TOL = {"thesis_rms": 0.05, "printed_rms": 0.20, "constraint": 1e-6, "campaign_rms": 0.10, "energy": 0.02}
@@ -52,7 +63,7 @@ def run_campaign(out: Path, cfg: dict, rep: Report) -> tuple[Path, dict]:
     each path with ``mpfem.compaction.campaign.run_path`` (one after the other: the machine is
     shared), write ``cwd_table.csv`` with ``write_table``."""
     from mpfem.compaction import CompactionSpec
-    from mpfem.compaction.campaign import THESIS_LEVELS, run_path, slug, write_table
+    from mpfem.compaction.campaign import THESIS_LEVELS, completed, run_path, slug, write_table
     from mpfem.compaction.path import LoadingPath
     from mpfem.io.history import read_history
     from mpfem.mesh.packing import mesh_packing, random_packing
@@ -72,7 +83,13 @@ def run_campaign(out: Path, cfg: dict, rep: Report) -> tuple[Path, dict]:
     for p in cfg["paths"]:
         name = LoadingPath.parse(p).name
         spec = CompactionSpec(packing=str(folder), path=p, to_density=cfg["to_density"])
-        runs[name] = run_path(spec.to_json(), str(out / slug(name)))
+        done = completed(out / slug(name)) if cfg["n"] is None else None
+        if done is not None and same_physics(spec, out / slug(name) / "compaction.json"):
+            # the same run finished before (e.g. by `mpfem campaign`, docs/examples.md): reused
+            runs[name] = {k: done[k] for k in ("path", "status", "relative_density_final", "axial_stress_final",
+                                                "wall_s", "energy_balance_error", "max_ke_ie_ratio", "steps")}
+        else:
+            runs[name] = run_path(spec.to_json(), str(out / slug(name)))
         history, _ = read_history(out / slug(name) / "compact.h5")
         final_cwd[name] = float(np.asarray(history["macro"]["complementary_work"])[-1])
         r = runs[name]
@@ -80,12 +97,30 @@ def run_campaign(out: Path, cfg: dict, rep: Report) -> tuple[Path, dict]:
                  f"{r['axial_stress_final']:.1f} MPa, final cwd {final_cwd[name]:.2f} MJ/m^3, energy balance "
                  f"{100 * r['energy_balance_error']:.3f} %, ALLKE/ALLIE {100 * r['max_ke_ie_ratio']:.1f} %")
         names.append(name)
-    reach = min(final_cwd.values())
+    reach = (max if cfg.get("thesis_levels") else min)(final_cwd.values())
     levels = [float(v) for v in THESIS_LEVELS if v < 0.98 * reach]
     if len(levels) < 3:
         levels = [round(float(x), 3) for x in np.linspace(0.2, 0.9, 4) * reach]
     rep.info(f"equal-work levels (MJ/m^3): {levels}")
     return write_table(out, names, levels), runs
+
+
+#: Spec keys that do not change a run's curve (output and bookkeeping), ignored when a finished
+#: run is reused; the packing is checked by its initial density instead (None and the default
+#: packing's folder are the same packing).
+OUTPUT_KEYS = ("packing", "fields_every", "checkpoint_every", "threads", "history_every", "quiet")
+
+
+def same_physics(spec, compaction_json: Path) -> bool:
+    """Whether the run whose spec is ``compaction_json`` is ``spec`` up to output settings."""
+    import json
+
+    from mpfem.compaction.path import LoadingPath
+
+    a, b = json.loads(spec.to_json()), json.loads(compaction_json.read_text())
+    for d in (a, b):  # "closed-die" and "Closed die" are one path
+        d["path"] = LoadingPath.parse(d["path"]).name
+    return all(a.get(k) == b.get(k) for k in set(a) | set(b) if k not in OUTPUT_KEYS)
 
 
 def fit_and_report(label: str, data, rep: Report):
@@ -109,6 +144,10 @@ def main(quick: bool = False, out_dir: Path | str = Path("mpfem-out") / NAME) ->
     campaign = campaign_part(rep, out_dir, CAMPAIGN[quick], sets, pngs)
     print_parameters(rep, sets)
     pngs.append(plot_functions(out_dir / "cocks_sinka_functions.png", sets, campaign["data"]))
+    if csv is not None and not quick:
+        rep.figures["prediction"] = prediction_part(rep, out_dir, campaign["table"], csv)
+        rep.figures["prediction_at_density"] = density_part(rep, out_dir, campaign["table"].parent, csv)
+        pngs.append(plot_both(out_dir / "cocks_sinka_thesis_vs_mpfem.png", sets, csv, campaign["data"]))
     rep.info("plots: " + ", ".join(str(p) for p in pngs))
     rep.figures.update({"campaign_rms": campaign["free_report"].rms_radial_error,
                         "campaign_constrained_rms": campaign["constrained_report"].rms_radial_error,
@@ -224,6 +263,148 @@ def print_parameters(rep, sets: dict) -> None:
     for label, (params, _) in sets.items():
         rep.info(f"  {label:15s} A {np.round(params.A(w), 1)}  B {np.round(params.B(w), 1)}  "
                  f"C {np.round(params.C(w), 1)}")
+
+
+def read_rows(csv: Path) -> dict:
+    """{(test, level): row} of an equal-work table (thesis layout), numbers as floats."""
+    import csv as csvmod
+
+    out = {}
+    with open(csv, newline="") as f:
+        for row in csvmod.DictReader(f):
+            out[(row["test"], float(row["cwd_level"]))] = {k: (v if k == "test" else float(v)) for k, v in row.items()}
+    return out
+
+
+def prediction_part(rep, out_dir: Path, table: Path, appendix: Path) -> dict:
+    """4. mpfem's campaign against the Appendix at equal complementary work: per path and level,
+    relative density and Kirchhoff T_e, T_h of both, and the errors of mpfem. The stress errors
+    are divided by the Appendix's |T| = (T_e^2 + T_h^2)^1/2 at that point (T_e of the iso path
+    and T_h of SR -1/6 are near zero, a relative error of each would be meaningless). The closed
+    die is the calibration path (its error is a fit's); the other six are predictions."""
+    from mpfem.compaction.cell import THESIS_PARTICLE
+
+    solid = THESIS_PARTICLE["density"] * 1e12  # t/mm^3 -> kg/m^3
+    mine, thesis = read_rows(table), read_rows(appendix)
+    lines = ["test,cwd_level,rd_mpfem,rd_thesis,T_e_mpfem,T_e_thesis,T_h_mpfem,T_h_thesis,err_rd,err_T_e,err_T_h"]
+    rep.info("prediction (mpfem with the identified law against the Appendix, equal complementary work; "
+             "errors of T_e, T_h relative to the Appendix's |T|):")
+    rep.info(f"  {'path':10s} {'level':>5s} {'rd mpfem':>8s} {'thesis':>7s} {'T_e mpfem':>9s} {'thesis':>7s} "
+             f"{'err':>6s} {'T_h mpfem':>9s} {'thesis':>7s} {'err':>6s}")
+    summary = {}
+    for name in THESIS_PATH_NAMES:
+        from mpfem.compaction.path import LoadingPath
+
+        test = LoadingPath.parse(name).name
+        levels = sorted(lv for (t, lv) in mine if t == test and (t, lv) in thesis)
+        errs = []
+        for lv in levels:
+            m, t = mine[(test, lv)], thesis[(test, lv)]
+            norm = float(np.hypot(t["T_ke"], t["T_kh"]))
+            e = (m["density"] / solid - t["density"] / solid, (m["T_ke"] - t["T_ke"]) / norm,
+                 (m["T_kh"] - t["T_kh"]) / norm)
+            errs.append(e)
+            rep.info(f"  {test:10s} {lv:5g} {m['density'] / solid:8.3f} {t['density'] / solid:7.3f} {m['T_ke']:9.2f} "
+                     f"{t['T_ke']:7.2f} {100 * e[1]:+5.0f}% {m['T_kh']:9.2f} {t['T_kh']:7.2f} {100 * e[2]:+5.0f}%")
+            lines.append(f"{test},{lv:g},{m['density'] / solid:.5g},{t['density'] / solid:.5g},{m['T_ke']:.5g},"
+                         f"{t['T_ke']:.5g},{m['T_kh']:.5g},{t['T_kh']:.5g},{e[0]:.4g},{e[1]:.4g},{e[2]:.4g}")
+        if errs:
+            a = np.asarray(errs)
+            summary[test] = {"levels": levels, "role": "fit" if test == CALIBRATION_PATH else "prediction",
+                             "mean_err_rd": float(a[:, 0].mean()), "rms_err_T_e": float(np.sqrt(np.mean(a[:, 1] ** 2))),
+                             "rms_err_T_h": float(np.sqrt(np.mean(a[:, 2] ** 2)))}
+    rep.info("  per path (rms of the errors over its levels; rd: mean difference):")
+    for test, d in summary.items():
+        rep.info(f"  {test:10s} {d['role']:10s} levels {min(d['levels']):g}-{max(d['levels']):g} MJ/m^3: rd "
+                 f"{d['mean_err_rd']:+.3f}, T_e {100 * d['rms_err_T_e']:.0f} %, T_h {100 * d['rms_err_T_h']:.0f} %")
+    out = out_dir / "prediction.csv"
+    out.write_text("\n".join(lines) + "\n")
+    rep.check("prediction", len(summary) == len(THESIS_PATH_NAMES),
+              f"every path shares at least one complementary-work level with the Appendix ({len(summary)} of "
+              f"{len(THESIS_PATH_NAMES)}); table in {out}")
+    return summary
+
+
+def density_part(rep, out_dir: Path, campaign: Path, appendix: Path) -> dict:
+    """4b. The same comparison at the Appendix's densities (mpfem's histories interpolated there),
+    which does not depend on how each code counts complementary work: the Appendix's Ω̄ is not
+    the ∫ E : dT of its own T and density columns (on the iso path its level 5 exceeds the
+    bound E_v T_h = 4.16 MJ/m³ that those columns allow; docs/examples.md), so equal Ω̄ pairs
+    states at different densities. Errors relative to the Appendix's |T| as above; Ω̄ of both."""
+    from mpfem.compaction.campaign import slug
+    from mpfem.compaction.cell import THESIS_PARTICLE
+    from mpfem.compaction.path import LoadingPath
+    from mpfem.io.history import read_history
+
+    solid = THESIS_PARTICLE["density"] * 1e12  # kg/m^3
+    thesis = read_rows(appendix)
+    lines = ["test,relative_density,T_e_mpfem,T_e_thesis,T_h_mpfem,T_h_thesis,cwd_mpfem,cwd_thesis,err_T_e,err_T_h"]
+    rep.info("prediction at equal relative density (the Appendix's densities up to the runs' end):")
+    rep.info(f"  {'path':10s} {'rd':>6s} {'T_e mpfem':>9s} {'thesis':>7s} {'err':>6s} {'T_h mpfem':>9s} {'thesis':>7s} "
+             f"{'err':>6s} {'cwd mpfem':>9s} {'thesis':>7s}")
+    summary = {}
+    for name in THESIS_PATH_NAMES:
+        test = LoadingPath.parse(name).name
+        history, _ = read_history(campaign / slug(test) / "compact.h5")
+        m = {k: np.asarray(v) for k, v in history["macro"].items()}
+        errs = []
+        for (t, lv), row in sorted(thesis.items(), key=lambda kv: kv[0][1]):
+            rd = row["density"] / solid
+            if t != test or rd > m["relative_density"][-1]:
+                continue
+            te, th, cw = (float(np.interp(rd, m["relative_density"], m[k]))
+                          for k in ("T_e", "T_h", "complementary_work"))
+            norm = float(np.hypot(row["T_ke"], row["T_kh"]))
+            e = ((te - row["T_ke"]) / norm, (th - row["T_kh"]) / norm)
+            errs.append(e)
+            rep.info(f"  {test:10s} {rd:6.3f} {te:9.2f} {row['T_ke']:7.2f} {100 * e[0]:+5.0f}% {th:9.2f} {row['T_kh']:7.2f} "
+                     f"{100 * e[1]:+5.0f}% {cw:9.2f} {row['cwd']:7.2f}")
+            lines.append(f"{test},{rd:.5g},{te:.5g},{row['T_ke']:.5g},{th:.5g},{row['T_kh']:.5g},{cw:.5g},{row['cwd']:.5g},"
+                         f"{e[0]:.4g},{e[1]:.4g}")
+        if errs:
+            a = np.asarray(errs)
+            summary[test] = {"role": "fit" if test == CALIBRATION_PATH else "prediction", "points": len(errs),
+                             "mean_err_T_e": float(a[:, 0].mean()), "mean_err_T_h": float(a[:, 1].mean())}
+    rep.info("  per path (mean error over its points, relative to |T|):")
+    for test, d in summary.items():
+        rep.info(f"  {test:10s} {d['role']:10s} {d['points']:2d} points: T_e {100 * d['mean_err_T_e']:+.0f} %, "
+                 f"T_h {100 * d['mean_err_T_h']:+.0f} %")
+    (out_dir / "prediction_at_density.csv").write_text("\n".join(lines) + "\n")
+    return summary
+
+
+def plot_both(png: Path, sets: dict, appendix: Path, cdata) -> Path:
+    """Fig. 7-3 for both: the free Cocks-Sinka fits of the Appendix (dashed) and of mpfem's
+    campaign (solid) at the levels both reach, with both data sets (open: thesis, filled: mpfem)."""
+    from mpfem.fit import load_cocks_sinka_data
+
+    tdata = load_cocks_sinka_data(appendix)
+    common = [lv for lv in np.unique(cdata.level) if np.any(tdata.level == lv)]
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 5.5))
+    colours = plt.get_cmap("viridis")(np.linspace(0.0, 0.9, max(len(common), 1)))
+    for lv, colour in zip(common, colours):
+        for label, data, ls in (("thesis free", tdata, "--"), ("campaign free", cdata, "-")):
+            w = float(np.mean(data.cwd[data.level == lv]))
+            th, te = sets[label][0].contour(w, 181)
+            ax.plot(th, te, ls, color=colour, lw=1.1, label=f"{lv:g} MJ/m³" if ls == "-" else None)
+            m = data.level == lv
+            ax.plot(data.T_h[m], data.T_e[m], "o", ms=4, color=colour, mfc="none" if ls == "--" else colour)
+    ax.plot([], [], "k--", label="thesis Appendix, fit (open: data)")
+    ax.plot([], [], "k-", label="mpfem, identified law, fit (filled: data)")
+    top = max(float(cdata.T_h.max()), float(cdata.T_e.max()),
+              max((float(tdata.T_h[tdata.level == lv].max()) for lv in common), default=0.0))
+    ax.set_xlim(0.0, 1.1 * top)
+    ax.set_ylim(0.0, 1.1 * top)
+    ax.set_xlabel("Kirchhoff hydrostatic stress $T_h$ (MPa)")
+    ax.set_ylabel("Kirchhoff effective stress $T_e$ (MPa)")
+    ax.set_title("Equal complementary work: thesis (dashed) and mpfem (solid) (Fig. 7-3)")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
 
 
 def plot_functions(png: Path, sets: dict, cdata) -> Path:

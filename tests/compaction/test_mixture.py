@@ -29,10 +29,12 @@ HARD_OVER_SOFT = 10.0
 #: grouping of elements per material (measured: the curves agree to the bit).
 SAME_PHYSICS_RTOL = 1e-12
 #: Final axial stress (MPa) and relative density of the 2x2x1 one-material run on main before
-#: mixtures (commit 06be938; 3.164061514956018), re-pinned twice: the walls went to the mirror
-#: scale 2 and count only the springs within reach (h-sphere: 3.381265092144803, +6.9 %), and
-#: renumbering became the default (the sums' order changes: round-off, and one increment less).
-SINGLE_MATERIAL_SIGMA_A = 3.381265092143728
+#: mixtures (commit 06be938; 3.164061514956018), re-pinned as the defaults moved (each step
+#: measured): the walls went to the mirror scale 2 and count only the springs within reach
+#: (h-sphere: 3.381265092144803, +6.9 %), renumbering became the default (the sums' order
+#: changes: round-off, one increment less), and the default hardening table became the
+#: identified one (commit 9b8a824: 2.004588232815528 with the other two changes undone).
+SINGLE_MATERIAL_SIGMA_A = 2.061469531419171
 SINGLE_MATERIAL_DENSITY = 0.5170159194434132
 
 

@@ -300,6 +300,8 @@ def register_hardening(subparsers) -> None:
                    "(MPa, Cauchy, compressive positive), optional lateral_stress")
     h.add_argument("--thesis", action="store_true", help="fit the thesis's MPFEM closed-die curve (Appendix) "
                    "instead of a TARGET.csv")
+    h.add_argument("--density-range", metavar="LO,HI", help="fit only the target rows with LO <= relative density "
+                   "<= HI (e.g. the densities the packing reaches)")
     h.add_argument("--packing", help="packing folder or packing.json (default: the embedded default packing)")
     h.add_argument("--path", help="loading path of the target (default closed-die)")
     h.add_argument("--config", metavar="FILE", help="compaction file (as mpfem compact --config); its hardening "
@@ -314,18 +316,24 @@ def register_hardening(subparsers) -> None:
 
 
 def _calibrate_hardening(args) -> int:
-    from mpfem.compaction.hardening import (CompactionForward, identify_hardening, read_target, spec_from_config,
-                                            thesis_closed_die_target)
+    from mpfem.compaction.hardening import (CompactionForward, config_hardening, identify_hardening, read_target,
+                                            spec_from_config, thesis_closed_die_target)
 
     if bool(args.target) == args.thesis:
         raise InputError("TARGET.csv", "give a target file or --thesis, not both or neither")
     target = thesis_closed_die_target() if args.thesis else read_target(args.target)
+    if args.density_range:
+        try:
+            lo, hi = (float(v) for v in args.density_range.split(","))
+        except ValueError:
+            raise InputError("--density-range", f"{args.density_range!r} is not LO,HI", "e.g. 0.68,0.97") from None
+        target = target.within(lo, hi)
     spec = spec_from_config(args.config, packing=args.packing, path=args.path)
     forward = CompactionForward(spec, workers=args.workers)
     say = (lambda line: print(line, file=sys.stderr, flush=True))
     try:
         fit = identify_hardening(target, forward, rows=args.rows, yield_stress=args.yield_stress,
-                                 initial=spec.hardening, max_runs=args.max_runs, progress=say)
+                                 initial=config_hardening(args.config), max_runs=args.max_runs, progress=say)
     finally:
         forward.close()
     files = fit.write(args.out)

@@ -18,9 +18,8 @@ Residual at each target density rho_i (relative misfit, compressive positive):
 
 Method (docs/fit.md gives the defence and measured costs):
 
-1. Warm start. One run with the initial table (default: the shape of
-   ``THESIS_PARTICLE_HARDENING``). The die stress is nearly proportional to a uniform scaling of
-   the table (exactly for rigid-plastic particles, whose plastic strains are set by the
+1. Warm start. One run with the initial table (default ``INITIAL_SHAPE``). The die stress is
+   nearly proportional to a uniform scaling of the table (exactly for rigid-plastic particles, whose plastic strains are set by the
    kinematics), so the least-squares scale ``c`` of that one run's curve against the target
    scales the table. The same run's element plastic strains fix the table's strain axis:
    ``eps_k = eps_max (k / (N - 1))^2`` with ``eps_max`` the ``EPS_QUANTILE`` quantile of the
@@ -100,6 +99,11 @@ DEFAULT_MAX_RUNS = 40
 #: covers the target (history rows are written every few steps).
 DENSITY_MARGIN = 0.005
 TARGET_COLUMNS = ("relative_density", "axial_stress")
+#: Starting shape of a fit when no compaction file gives a hardening table (eps_p, MPa): the
+#: invented table that was mpfem's default before the identification on the thesis curve
+#: (40 MPa, hardening to 3.5x at eps_p = 1); the shipped default
+#: (``THESIS_PARTICLE_HARDENING``) was identified from it, so the command is reproducible.
+INITIAL_SHAPE = ((0.0, 40.0), (0.05, 52.0), (0.2, 75.0), (0.5, 105.0), (1.0, 140.0))
 
 
 # -- the target -------------------------------------------------------------------------------
@@ -148,6 +152,18 @@ class TargetCurve:
                              f"starts at relative density {self.relative_density[0]:.4g}, at or below the "
                              f"packing's initial {rd0:.4g}; the model curve begins there",
                              f"drop the rows at relative density <= {rd0:.4g} or use a looser packing")
+
+    def within(self, lo: float, hi: float) -> "TargetCurve":
+        """The rows with ``lo <= relative_density <= hi`` (a fit over the densities a packing
+        reaches); fewer than two left is an ``InputError``."""
+        keep = (self.relative_density >= lo) & (self.relative_density <= hi)
+        if keep.sum() < 2:
+            raise InputError("--density-range", f"{lo:.4g},{hi:.4g} keeps {int(keep.sum())} of the target's "
+                             f"{keep.size} rows ({self.relative_density[0]:.4g} -> {self.relative_density[-1]:.4g})",
+                             "give a range that holds at least two target densities")
+        lateral = None if self.lateral_stress is None else self.lateral_stress[keep]
+        return TargetCurve(self.relative_density[keep], self.axial_stress[keep], lateral,
+                           source=f"{self.source or 'target'}, relative density {lo:.4g}-{hi:.4g}")
 
     def normalisers(self, values: np.ndarray) -> np.ndarray:
         return np.maximum(values, REL_FLOOR * values.max())
@@ -201,6 +217,14 @@ def spec_from_config(config: str | Path | None = None, *, packing: str | None = 
     if path is not None:
         kwargs["path"] = path
     return CompactionSpec(**kwargs)
+
+
+def config_hardening(config: str | Path | None):
+    """The ``[material] hardening`` table of the compaction file, or None when it sets none
+    (the fit then starts from ``INITIAL_SHAPE``, not from the shipped default)."""
+    from mpfem.compaction.config import read_config
+
+    return read_config(config)["spec"].get("hardening") if config is not None else None
 
 
 def thesis_closed_die_target() -> TargetCurve:
@@ -414,13 +438,11 @@ def identify_hardening(target: TargetCurve, forward, rows: int = DEFAULT_ROWS, y
     ``forward(tables, done) -> list[ForwardRun]`` runs the model for each table (``done(k, run)``
     as each ends); ``CompactionForward`` is the MPFEM one, ``forward.prepare(target)`` is called
     first if it exists and ``forward.E`` (MPa), if present, bounds the yield stress.
-    ``initial``: table whose shape starts the fit (default ``THESIS_PARTICLE_HARDENING``);
+    ``initial``: table whose shape starts the fit (default ``INITIAL_SHAPE``);
     ``yield_stress`` fixes the first row (MPa); ``goal_rms`` ends the fit once the rms misfit is
     below it; ``progress(line)`` receives one line per run.
     """
     from scipy.optimize import least_squares
-
-    from mpfem.compaction.cell import THESIS_PARTICLE_HARDENING
 
     if rows < 1:
         raise InputError("--rows", f"need at least one row, got {rows}")
@@ -455,7 +477,7 @@ def identify_hardening(target: TargetCurve, forward, rows: int = DEFAULT_ROWS, y
         return [residual_of(r) for r in runs]
 
     # 1. warm start: the initial shape, scaled and put on the strain axis the runs reach
-    table = np.asarray(initial if initial is not None else THESIS_PARTICLE_HARDENING, dtype=np.float64)
+    table = np.asarray(initial if initial is not None else INITIAL_SHAPE, dtype=np.float64)
     if yield_stress is not None:
         table = np.column_stack([table[:, 0], table[:, 1] * (yield_stress / table[0, 1])])
     E = getattr(forward, "E", None)
