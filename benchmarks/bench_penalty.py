@@ -4,6 +4,13 @@ the stress-density curve against a reference run (4x smaller target increment, 1
 springs than the mass-based run).
 
     python benchmarks/bench_penalty.py [--to-density 0.85] [--runs geometric,mass,reference] [--json]
+    python benchmarks/bench_penalty.py --runs geometric,selective,reference_geometric [--save-reference F]
+
+``selective``: the geometric default springs with contact-aware selective mass scaling
+(``contact_mass_scaling``), at the target increment; its accuracy check ``reference_geometric``
+is the geometric springs 10x stiffer (f = 10) at a 4x smaller target, without selective mass
+scaling (the springs then cut its increment further). ``--save-reference F`` writes the
+reference's row to F (JSON) and ``--reference F`` reads it instead of running it again.
 
 Runs one after the other (each ~0.2-1.5 min on one core); prints one row per run and the
 largest relative difference of Sigma_a against the reference at rho 0.6, 0.7, 0.8 (and 0.85).
@@ -34,6 +41,10 @@ RUNS = {
     "mass_s0.3": {"stiffness": "mass", "scale": 3.0},  # s = 0.3: the most that keeps one pair within the bound
     "reference": {"stiffness": "mass", "target_dt": REFERENCE_DT_FRACTION * DEFAULT_TARGET_DT,
                   "scale": REFERENCE_STIFFER},
+    "selective": {"stiffness": "geometric", "contact_mass_scaling": True},
+    "selective_f3": {"stiffness": "geometric", "contact_mass_scaling": True, "scale": 3.0},
+    "reference_geometric": {"stiffness": "geometric", "target_dt": REFERENCE_DT_FRACTION * DEFAULT_TARGET_DT,
+                            "scale": REFERENCE_STIFFER},
 }
 
 
@@ -46,6 +57,8 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
         kw["mass_scaling"] = {"target_dt": opts["target_dt"]}
     if "scale" in opts:
         kw["contact_penalty_scale"] = kw["wall_penalty_scale"] = opts["scale"]
+    if opts.get("contact_mass_scaling"):
+        kw["contact_mass_scaling"] = True
     spec = CompactionSpec(to_density=to_density, threads=threads, **kw)
     t0 = time.perf_counter()
     result = CompactionTest(spec).run()
@@ -59,7 +72,9 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
             "max_penetration_mm": s.get("max_penetration"),
             "overlap_volume_fraction_max": s.get("overlap_volume_fraction_max"),
             "max_ke_ie_ratio": s.get("max_ke_ie_ratio"), "energy_balance_error": s.get("energy_balance_error"),
-            "increment_limited_by": s.get("increment_limited_by"), "sigma_a_MPa": curve}
+            "increment_limited_by": s.get("increment_limited_by"), "sigma_a_MPa": curve,
+            "contact_added_mass_max": s.get("contact_added_mass_max"),
+            "contact_added_mass_final": s.get("contact_added_mass_final")}
 
 
 def main() -> None:
@@ -68,9 +83,17 @@ def main() -> None:
     ap.add_argument("--runs", default="geometric,mass,reference")
     ap.add_argument("--threads", type=int)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--save-reference", help="write the reference run's row to this JSON file")
+    ap.add_argument("--reference", help="read the reference row from this JSON file (not run again)")
     args = ap.parse_args()
     rows = [run(n, args.to_density, args.threads) for n in args.runs.split(",")]
-    ref = next((r for r in rows if r["run"] == "reference"), None)
+    if args.reference:
+        with open(args.reference) as f:
+            rows.append(json.load(f))
+    ref = next((r for r in rows if r["run"].startswith("reference")), None)
+    if args.save_reference and ref is not None:
+        with open(args.save_reference, "w") as f:
+            json.dump(ref, f, indent=1)
     for r in rows:
         if ref is not None:
             errs = [abs(r["sigma_a_MPa"][d] / ref["sigma_a_MPa"][d] - 1.0) for d in ref["sigma_a_MPa"]
@@ -83,6 +106,9 @@ def main() -> None:
               f"overlap fraction max {r['overlap_volume_fraction_max']}, KE/IE {r['max_ke_ie_ratio']}, "
               f"energy error {r['energy_balance_error']}, limited by {r['increment_limited_by']}")
         print(f"{'':>12}Sigma_a {r['sigma_a_MPa']}, max rel. error vs reference {r.get('max_rel_error_vs_reference')}")
+        if r.get("contact_added_mass_max") is not None:
+            print(f"{'':>12}contact added mass (fraction of the model mass): max {r['contact_added_mass_max']:.4g}, "
+                  f"final {r['contact_added_mass_final']:.4g}")
     if args.json:
         print(json.dumps(rows, indent=1))
 

@@ -22,7 +22,7 @@ _PART_KEYS = {"name", "material", "mesh_size", "velocity", "element", "mass_scal
 _WALL_KEYS = {"name", "point", "normal", "displacement", "velocity", "friction", "penalty_scale", "parts", "tau_max", "stiffness"}
 _CYLINDER_KEYS = {"name", "point", "axis", "radius", "side", "friction", "tau_max", "penalty_scale", "parts"}
 _SOLVER_KEYS = {"duration", "element", "dt_safety", "bulk_viscosity", "mass_scaling", "dt", "threads",
-                "initial_overlap", "renumber"}
+                "initial_overlap", "renumber", "contact_mass_scaling"}
 #: solver.initial_overlap: refuse overlapping particles, warn and let the penalty push them
 #: apart gently (first half of the run), or shrink the overlapping parts (at most MAX_SHRINK).
 INITIAL_OVERLAP = ("error", "warn", "shrink")
@@ -87,6 +87,7 @@ class SolverSpec:
     bulk_viscosity: tuple = (0.06, 1.2)
     mass_scaling: dict | None = None
     dt: float | None = None
+    contact_mass_scaling: bool = False  # mass added to the nodes in contact (solver.contact_mass)
     threads: int | None = None
     initial_overlap: str = "error"
     renumber: bool = False
@@ -279,7 +280,7 @@ class Scene:
         return Simulation(model, self.build_terms(), duration=s.duration, dt_safety=s.dt_safety, dt=s.dt,
                           history_every=self.output.history_every, fields_every=self.output.fields_every,
                           out_dir=out, threads=s.threads, progress=progress, initial_overlap=overlap,
-                          notes=notes, spec=spec, **overrides)
+                          notes=notes, spec=spec, contact_mass_scaling=s.contact_mass_scaling, **overrides)
 
 
 # -- validation helpers ------------------------------------------------------------------------
@@ -660,9 +661,15 @@ def _solver(s):
     if threads is not None:
         threads = _integer(s, "threads", where, None, 1)
     overlap = _string(s, "initial_overlap", where, "error", INITIAL_OVERLAP)
+    contact_mass = s.get("contact_mass_scaling", False)
+    if not isinstance(contact_mass, bool):
+        raise InputError(f"{where}.contact_mass_scaling", f"must be true or false, got {contact_mass!r}",
+                         "true adds mass to the nodes in contact so that the penalty springs keep the "
+                         "mass-scaling target increment (docs/contact.md)")
     return SolverSpec(duration=duration, element=element, dt_safety=_number(s, "dt_safety", where, 0.9, positive=True),
                       bulk_viscosity=tuple(float(b) for b in bv), mass_scaling=_mass_scaling(s, where, duration),
-                      dt=_number(s, "dt", where, positive=True), threads=threads, initial_overlap=overlap,
+                      dt=_number(s, "dt", where, positive=True), contact_mass_scaling=contact_mass,
+                      threads=threads, initial_overlap=overlap,
                       renumber=_renumber(s, where))
 
 

@@ -41,6 +41,8 @@ def _add_common(p) -> None:
     p.add_argument("--friction", type=float, help="inter-particle friction coefficient (0.2)")
     p.add_argument("--element", help="tet4-anp (default) or tet4")
     p.add_argument("--threads", type=int, help="numba threads")
+    p.add_argument("--contact-mass-scaling", action="store_true", default=None,
+                   help="add mass to the nodes in contact so that the penalty springs keep the target increment")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
@@ -80,7 +82,8 @@ def register(subparsers) -> None:
 #: Checkpoint interval (steps) of a command-line run unless the file or --checkpoint-every says otherwise.
 CLI_CHECKPOINT_EVERY = 2000
 #: Command-line options that override a CompactionSpec field of the same name.
-_OVERRIDES = ("packing", "cell", "friction", "element", "threads", "fields_every", "checkpoint_every")
+_OVERRIDES = ("packing", "cell", "friction", "element", "threads", "fields_every", "checkpoint_every",
+              "contact_mass_scaling")
 _TARGETS = ("to_density", "to_strain", "to_stress")
 
 

@@ -75,6 +75,9 @@ class CompactionSpec:
     #: "geometric" (k = f K A^2 / V, f the scales above) or "mass" (k = s m / dt^2 with
     #: s = DEFAULT_MASS_PENALTY_SCALE times the scales above), particles and walls alike
     stiffness: str = "geometric"
+    #: mass added to the nodes in contact so that the springs keep the target increment
+    #: (solver.contact_mass; walls and die cells)
+    contact_mass_scaling: bool = False
     element: str = "tet4-anp"
     mass_scaling: dict | None = field(default_factory=lambda: {"target_dt": DEFAULT_TARGET_DT})
     dt_safety: float = 0.9
@@ -103,6 +106,9 @@ class CompactionSpec:
             raise InputError("--to-stress", "the target axial stress must be positive (MPa)")
         if self.cell not in CELL_KINDS:
             raise InputError("cell.kind", f"unknown cell {self.cell!r}", f"use one of {CELL_KINDS}")
+        if self.contact_mass_scaling and self.cell == "periodic":
+            raise InputError("solver.contact_mass_scaling", "is not available on the periodic cell",
+                             "use the walls or die cell, or leave contact_mass_scaling out")
         if self.steps is not None:
             if targets:
                 raise InputError("target", "a loading programme ([[step]]) carries its own targets",
@@ -293,7 +299,8 @@ class CompactionTest:
                           fields_every=s.fields_every, out_dir=self.out_dir, threads=s.threads,
                           progress=self._progress, stop=self._programme_done,
                           checkpoint_every=s.checkpoint_every, name="compact",
-                          spec={"builder": "compaction", "compaction": asdict(s)})
+                          spec={"builder": "compaction", "compaction": asdict(s)},
+                          contact_mass_scaling=s.contact_mass_scaling)
 
     def _periodic_simulation(self, model, scene, others):
         """The periodic cell (compaction.periodic): ghost-image contact, the homogenised stress

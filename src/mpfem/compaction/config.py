@@ -10,7 +10,7 @@ Tables and keys (units and defaults in docs/compaction.md)::
                 the keys not given are [material]'s); unlabelled particles get [material]
     [contact]   friction, penalty_scale, tau_max, wall_penalty_scale, stiffness
     [cell]      kind, packing, axial_axis, diameter, wall_friction
-    [solver]    element, dt_safety, bulk_viscosity, mass_scaling, threads
+    [solver]    element, dt_safety, bulk_viscosity, mass_scaling, threads, contact_mass_scaling
     [output]    dir, history_every, fields_every, checkpoint_every
     [[step]]    path, to_density, to_strain, to_stress, unload, duration, max_density, probe, probe_strain
 """
@@ -40,7 +40,7 @@ FIELDS = {
     ("cell", "diameter"): "diameter", ("cell", "wall_friction"): "wall_friction",
     ("solver", "element"): "element", ("solver", "dt_safety"): "dt_safety",
     ("solver", "bulk_viscosity"): "bulk_viscosity", ("solver", "mass_scaling"): "mass_scaling",
-    ("solver", "threads"): "threads",
+    ("solver", "threads"): "threads", ("solver", "contact_mass_scaling"): "contact_mass_scaling",
     ("output", "history_every"): "history_every", ("output", "fields_every"): "fields_every",
     ("output", "checkpoint_every"): "checkpoint_every",
 }
@@ -65,6 +65,7 @@ COMMENTS = {
     "axial_axis": "0, 1 or 2 (x, y, z)", "element": '"tet4-anp" (averaged nodal pressure) or "tet4"',
     "dt_safety": "fraction of the stable increment", "bulk_viscosity": "[linear, quadratic]",
     "mass_scaling": '{ target_dt = s } or { factor = F } or "none"', "threads": "numba threads (absent: automatic)",
+    "contact_mass_scaling": "true: mass added to the nodes in contact, so the springs keep the target dt",
     "dir": f"output folder, relative to this file (absent: --out, default ./{DEFAULT_OUT})",
     "history_every": "history output every N increments",
     "fields_every": "VTU field output every N increments (0: none)",
@@ -257,6 +258,10 @@ def _value(name: str, value, where: str):
         return value
     if name in _STRINGS:
         return _string(value, where)
+    if name == "contact_mass_scaling":
+        if not isinstance(value, bool):
+            raise InputError(where, f"must be true or false, got {value!r}")
+        return value
     if name == "hardening":
         if not isinstance(value, list) or not value or not all(isinstance(r, list) and len(r) == 2 for r in value):
             raise InputError(where, "must be rows of two numbers", "e.g. [[0.0, 40.0], [1.0, 140.0]]")

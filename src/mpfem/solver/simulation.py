@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -103,7 +103,7 @@ class Simulation:
                  dt: float | None = None, history_every: int = 20, fields_every: int = 0,
                  out_dir: str | Path | None = None, threads: int | None = None, progress=None,
                  max_steps: int | None = None, name: str = "run", stop=None, checkpoint_every: int = 0,
-                 initial_overlap: str = "error", notes=(), spec=None):
+                 initial_overlap: str = "error", notes=(), spec=None, contact_mass_scaling: bool = False):
         if not duration > 0:
             raise InputError("solver.duration", f"must be a positive time (s), got {duration}")
         if not dt_safety > 0:
@@ -119,6 +119,12 @@ class Simulation:
             raise InputError("checkpoint_every", "checkpoints need an output folder", "give out_dir")
         self.model = model
         self.terms = list(terms)
+        if contact_mass_scaling:  # mass added to the contact nodes (solver.contact_mass), on masses of its own
+            from mpfem.solver.contact_mass import ContactMassScaling
+
+            masses = replace(model.masses, mass=model.masses.mass.copy(), inv_mass=model.masses.inv_mass.copy())
+            self.model = model = replace(model, masses=masses)
+            self.terms.append(ContactMassScaling(self.terms, dt_safety))
         self.duration = float(duration)
         self.dt_safety = float(dt_safety)
         self.forced_dt = dt
@@ -440,7 +446,7 @@ class Simulation:
                     if not hasattr(term, "overlap_volume"):  # a wall: the deepest node behind it
                         summary["wall_penetration_max"] = max(summary.get("wall_penetration_max", 0.0), value)
                 else:
-                    summary[f"{term.name}.{key}"] = value
+                    summary[key if getattr(term, "top_level_summary", False) else f"{term.name}.{key}"] = value
         summary.setdefault("max_penetration", 0.0)
         summary.setdefault("wall_penetration_max", 0.0)
         summary.update(self.internal.summary(state))
@@ -498,7 +504,14 @@ def penalty_increment(model: Model, terms, cache: dict | None = None, dt_safety:
     (1 - dt_safety^2) (2 / dt)^2, 0.19 (2 / dt)^2 at dt_safety 0.9. A pair adds at most
     2 s ROW_SUM_HEADROOM / dt^2 = 0.0625 (2 / dt)^2 to its slave's row (s = 0.1) and a mass-based
     wall s / dt^2 = 0.025 (2 / dt)^2: three pairs at full weight fit.
+
+    With contact-aware selective mass scaling (a term with ``replaces_penalty_increment``,
+    ``solver.contact_mass``) that term gives the increment: its springs on the nodes in contact,
+    with the masses it added to them.
     """
+    selective = next((t for t in terms if getattr(t, "replaces_penalty_increment", False)), None)
+    if selective is not None:  # contact-aware selective mass scaling (solver.contact_mass)
+        return selective.penalty_increment(model)
     static = cache.get("static") if cache is not None else None
     if static is None:
         static = _static_springs(model, terms)

@@ -1,0 +1,209 @@
+"""Contact-aware selective mass scaling: mass added to the nodes in contact, as they come into
+contact, so that the penalty springs never set the increment (the idea of Abaqus/Explicit's
+contact-aware selective mass scaling). The springs keep their geometric stiffness (and accuracy);
+only the nodes that carry them get heavier.
+
+The solver bounds a node a that carries penalty springs (row sum k_a, N/mm, over every term) by
+Gershgorin (``penalty_increment``)::
+
+    omega_a^2 = (R_a + k_a) / m_a,   R_a = m0_a (2 / dt_a)^2
+
+R_a the row of its elements (dt_a the smallest element increment around it, m0_a its mass after
+the model's own mass scaling), m_a its current mass. The increment the solver takes is
+dt = min(safety * dt_stable, dt_target), so the springs leave the target alone when
+omega_a <= omega_max = 2 safety / dt_target; each node with springs gets the mass
+
+    m_a = max(m_a, (R_a + k_a) / omega_max^2)     (t; never less than m0_a)
+
+at every step (``apply``, after the other terms), before the kick. dt_target is the model's
+mass-scaling target (``model.masses.target_dt``) or, without one, safety times the smallest
+element increment (then contact never cuts the elements' increment).
+
+Which springs count (contact awareness): particle contact's rows (``penalty_springs`` of a term
+with ``springs_changed``: the pair slots within its broad-phase skin, acting now or about to);
+a wall's spring on a node only while the node's gap (``gap``, mm, the wall's own at this step)
+is below ``WALL_SKIN_FRACTION`` of the median surface edge, the broad phase's skin. A node away
+from every wall and particle carries no spring and keeps its mass. Since the sum is taken every
+step and a node cannot cross the skin in one increment (a wall's travel per increment is bounded
+by ``increment_bound``), every node whose spring acts at a kick has its mass by then.
+
+Mass is only ever added during a run, never taken back when a node leaves contact: a lighter
+node would raise the frequencies the global estimator (solver.increment) measured with it heavy,
+and the estimate is only repeated every few hundred steps, while with masses that only grow
+every earlier estimate stays an upper bound of lambda_max(M^-1 K) (a heavier M lowers every
+eigenvalue). In closed-die compaction a contact, once made, stays.
+
+Momentum: a node's mass grows from m to m' at t with its momentum kept, v' = m v / m' (v the
+half-step velocity), so sum m v is the same to round-off. The on-step momentum p = m v + dt/2 f
+is kept too, so the on-step kinetic energy (the solver's ALLKE) changes by
+
+    dE = |p|^2 / 2 (1 / m' - 1 / m)   (mJ, <= 0: the accretion is perfectly inelastic)
+
+which this term books as its ALLWK (the work of the mass change on the body), so ETOTAL stays
+balanced. Summary (top level): ``contact_added_mass_max`` / ``contact_added_mass_final`` (the
+added mass over the model's mass after its own mass scaling, largest over the run and at the
+end; equal, since mass only grows), ``contact_mass_nodes`` (nodes made heavier),
+``contact_mass_energy`` (-ALLWK, mJ) and ``contact_mass_target_dt`` (s). History
+(``history["terms"]["contact_mass"]``): ``added_mass`` (the same fraction) and ``nodes``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from mpfem.contact.penalty import DEFAULT_SKIN_FRACTION
+from mpfem.contact.term_state import CheckpointedTerm
+
+#: A wall's spring counts on a node once the node's gap is below this fraction of the median
+#: surface edge: the broad phase's default skin fraction, so walls and particles count the nodes
+#: about to touch alike (a node moves far less than this in one increment).
+WALL_SKIN_FRACTION = DEFAULT_SKIN_FRACTION
+
+
+@nb.njit(cache=True)
+def add_rows(nodes, k, k_row):
+    """k_row[nodes[i]] += k[i]: a term's spring row sums (N/mm) onto the nodes."""
+    for i in range(nodes.shape[0]):
+        k_row[nodes[i]] += k[i]
+
+
+@nb.njit(cache=True)
+def add_near_springs(nodes, k, gap, skin, k_row):
+    """k_row[nodes[i]] += k[i] for the nodes whose gap (mm) is below ``skin`` (mm): a wall's
+    springs on the nodes touching or about to touch it."""
+    for i in range(nodes.shape[0]):
+        if gap[i] < skin:
+            k_row[nodes[i]] += k[i]
+
+
+@nb.njit(cache=True)
+def grow_masses(k_row, row0, mass0, mass, inv_mass, v, force, half_dt, omega2_max):
+    """Masses for the springs in ``k_row`` (module docstring), momentum kept; clears k_row.
+
+    For every node with k_row > 0: m_req = (row0 + k_row) / omega2_max; where m_req > m, the
+    on-step momentum p = m v + half_dt f is kept (v <- v m / m_req), the kinetic energy change
+    dE = |p|^2 (1/m_req - 1/m) / 2 is summed, m <- m_req. Returns (dE mJ, mass added t, nodes
+    made heavier for the first time, largest (row0 + k_row) / m over the nodes with springs,
+    1/s^2)."""
+    d_energy = 0.0
+    added = 0.0
+    new_nodes = 0
+    omega2 = 0.0
+    for a in range(k_row.shape[0]):
+        k = k_row[a]
+        if k <= 0.0:
+            continue
+        k_row[a] = 0.0
+        need = (row0[a] + k) / omega2_max
+        m = mass[a]
+        if need > m:
+            p2 = 0.0
+            for i in range(3):
+                p = m * v[a, i] + half_dt * force[a, i]
+                p2 += p * p
+                v[a, i] *= m / need
+            d_energy += 0.5 * p2 * (1.0 / need - 1.0 / m)
+            added += need - m
+            if m == mass0[a]:
+                new_nodes += 1
+            mass[a] = need
+            inv_mass[a] = 1.0 / need
+            m = need
+        w2 = (row0[a] + k) / m
+        if w2 > omega2:
+            omega2 = w2
+    return d_energy, added, new_nodes, omega2
+
+
+class ContactMassScaling(CheckpointedTerm):
+    """Contact-aware selective mass scaling over the spring terms ``terms`` (module docstring).
+
+    The Simulation appends it after its terms (``contact_mass_scaling=True``), on a model of its
+    own masses; its ``penalty_increment`` replaces the solver's (``replaces_penalty_increment``).
+    """
+
+    name = "contact_mass"
+    kind = "mass"
+    #: the solver asks this term for the penalty increment (solver.simulation.penalty_increment)
+    replaces_penalty_increment = True
+    #: its summary keys go to the top level of the run summary
+    top_level_summary = True
+    CHECKPOINT_STATE = ("mass", "inv_mass", "_work", "_added", "_nodes", "_omega2")
+
+    def __init__(self, terms, dt_safety: float):
+        self.terms = [t for t in terms if hasattr(t, "penalty_springs")]
+        self.others = [t for t in terms if not hasattr(t, "penalty_springs")]
+        self.dt_safety = float(dt_safety)
+        self._bounds = None
+
+    def bind(self, model) -> None:
+        self.mass, self.inv_mass = model.masses.mass, model.masses.inv_mass  # updated in place
+        self.mass0 = model.masses.mass.copy()
+        self.model_mass = float(self.mass0.sum())
+        self.row0 = np.ascontiguousarray(self.mass0 * (2.0 / model.node_stable_increments()) ** 2)
+        target = model.masses.target_dt
+        if target is None:
+            target = self.dt_safety * float(model.element_stable_increments().min())
+        self.target_dt = float(target)
+        self.omega2_max = (2.0 * self.dt_safety / self.target_dt) ** 2
+        tris = model.surface_triangles
+        p = model.geometry.X[tris]
+        edges = np.linalg.norm(p[:, [1, 2, 0]] - p, axis=2)
+        self.skin = WALL_SKIN_FRACTION * float(np.median(edges)) if edges.size else 0.0
+        self.k_row = np.zeros(model.n_nodes)
+        self._work = self._added = 0.0
+        self._nodes = 0
+        self._omega2 = 0.0
+
+    def apply(self, model, state) -> None:
+        k_row = self.k_row
+        for term in self.terms:
+            nodes, k = term.penalty_springs(model)
+            gap = getattr(term, "gap", None)
+            if not hasattr(term, "springs_changed") and gap is not None and gap.shape == nodes.shape:
+                add_near_springs(nodes, k, gap, self.skin, k_row)
+            else:  # particle contact (rows of its skin's slots), or a term whose contact is unknown
+                add_rows(nodes, k, k_row)
+        d_energy, added, new_nodes, self._omega2 = grow_masses(
+            k_row, self.row0, self.mass0, self.mass, self.inv_mass, state.v, state.force, 0.5 * state.dt,
+            self.omega2_max)
+        self._work += d_energy
+        self._added += added
+        self._nodes += new_nodes
+
+    def springs_changed(self) -> bool:
+        """Always: the springs and masses are taken again at every step."""
+        return True
+
+    def penalty_increment(self, model) -> float:
+        """The increment (s) the springs allow with the added masses, and the other terms'
+        bounds (walls' travel, terms without springs): what ``penalty_increment`` gives."""
+        if self._bounds is None:
+            bounds = [math.inf] + [t.stable_dt(model) for t in self.others if t is not self]
+            bounds += [t.increment_bound(model) for t in self.terms if hasattr(t, "increment_bound")]
+            self._bounds = min(bounds)
+        springs = 2.0 / math.sqrt(self._omega2) if self._omega2 > 0.0 else math.inf
+        return min(self._bounds, springs)
+
+    def stable_dt(self, model) -> float:
+        return self.penalty_increment(model)
+
+    @property
+    def added_mass_fraction(self) -> float:
+        """Mass added so far over the model's mass (after its own mass scaling)."""
+        return self._added / self.model_mass
+
+    def energies(self) -> dict[str, float]:
+        return {"ALLWK": self._work}
+
+    def record(self) -> dict:
+        return {"added_mass": self.added_mass_fraction, "nodes": self._nodes}
+
+    def summary(self) -> dict:
+        return {"contact_added_mass_max": self.added_mass_fraction,
+                "contact_added_mass_final": self.added_mass_fraction,
+                "contact_mass_nodes": self._nodes, "contact_mass_energy": -self._work,
+                "contact_mass_target_dt": self.target_dt}
