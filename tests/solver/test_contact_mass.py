@@ -1,0 +1,160 @@
+"""Contact-aware selective mass scaling (solver.contact_mass, ``solver.contact_mass_scaling``): a
+block pressed onto a base between two walls, geometric (stiff) penalty springs, mass-scaled to a
+target increment. Without the option the springs cut the increment; with it the run takes the
+target, the mass goes only to the nodes in contact, momentum is kept where mass is added, the
+energy balance closes and a resumed run has the same bits."""
+
+import copy
+import shutil
+
+import numpy as np
+import pytest
+
+import mpfem
+from mpfem.errors import InputError
+from mpfem.solver import _kernels as solver_kernels
+from mpfem.solver.contact_mass import grow_masses
+
+#: Mass-scaling target (s): ~2x the unscaled element increment of these meshes (0.125 mm cells).
+TARGET_DT = 5.0e-8
+PRESS = 1.0e-5  # s, smooth-step press of the top wall by 5e-4 mm, then a hold
+SCENE = {
+    "material": {"mcc": {"model": "elastic", "E": 1500.0, "nu": 0.35, "density": 1.48e-9}},
+    "part": [{"name": "base", "material": "mcc",
+              "box": {"lengths": [2.0, 2.0, 0.5], "origin": [-1.0, -1.0, 0.0], "divisions": [8, 8, 2]}},
+             {"name": "block", "material": "mcc",
+              "box": {"lengths": [1.0, 1.0, 0.5], "origin": [-0.375, -0.375, 0.5], "divisions": [4, 4, 2]}}],
+    "contact": {},
+    "wall": [{"name": "top", "point": [0.0, 0.0, 1.0], "normal": [0.0, 0.0, -1.0],
+              "displacement": {"direction": [0.0, 0.0, -1.0], "total": 5.0e-4, "duration": PRESS}},
+             {"name": "bottom", "point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]}],
+    "solver": {"duration": 1.5 * PRESS, "mass_scaling": {"target_dt": TARGET_DT}, "contact_mass_scaling": True},
+    "output": {"history_every": 5},
+}
+
+
+def _scene(selective=True):
+    scene = copy.deepcopy(SCENE)
+    scene["solver"]["contact_mass_scaling"] = selective
+    return scene
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {flag: mpfem.run(_scene(flag)) for flag in (False, True)}
+
+
+def test_springs_cut_the_increment_without_the_option(runs):
+    """The premise: the geometric springs alone bound the increment well below the target."""
+    s = runs[False].summary
+    assert s["increment_limited_by"].startswith("penalty springs")
+    assert s["dt"] < 0.6 * TARGET_DT
+
+
+def test_increment_is_the_target_while_in_contact(runs):
+    """With the option every increment of the run is the requested target (to round-off), also
+    while the walls and the pairs carry load (the top wall's reaction is the press force)."""
+    result = runs[True]
+    dt = np.asarray(result.history["dt"])[:-1]  # the last one is clipped to the end time
+    force = np.asarray(result.history["walls"]["top"]["force"])[:, 2]
+    active = np.asarray(result.history["terms"]["contact"]["active_pairs"])
+    assert force.max() > 0.0 and active.max() > 0
+    np.testing.assert_allclose(dt, TARGET_DT, rtol=1e-12)
+    # the springs' bound with the added masses is the target itself (the masses are sized for it)
+    assert result.summary["penalty_increment"] == pytest.approx(TARGET_DT, rel=1e-9)
+
+
+def test_added_mass_only_on_contact_nodes(runs):
+    """Mass is added only to surface nodes within the skin of a wall or of the other part: the
+    base's bottom face (bottom wall), the block's top face (top wall), the block's bottom face
+    and the base's top face under the block's footprint (|x|, |y| <= 0.375 mm plus one cell);
+    none inside either part or on the base's top face away from the block. The summary's
+    fraction is the added mass over the model's mass."""
+    result = runs[True]
+    model = result.model
+    added = model.masses.mass - mass_before(result)
+    grown = np.flatnonzero(added > 0.0)
+    X = model.geometry.X[grown]
+    z = X[:, 2]
+    on_walls = np.isclose(z, 0.0) | np.isclose(z, 1.0)
+    under_block = np.isclose(z, 0.5) & np.all(np.abs(X[:, :2] - 0.125) <= 0.5 + 0.25 + 1e-9, axis=1)
+    assert grown.size > 0 and np.all(on_walls | under_block)
+    base = model.parts[model.part_index("base")]
+    top_face = np.flatnonzero(np.isclose(model.geometry.X[:, 2], 0.5))
+    top_face = top_face[(top_face >= base.node_start) & (top_face < base.node_stop)]
+    far = top_face[np.any(np.abs(model.geometry.X[top_face, :2] - 0.125) > 0.5 + 0.25 + 1e-9, axis=1)]
+    assert far.size > 0 and np.all(added[far] == 0.0)
+    s = result.summary
+    assert s["contact_added_mass_final"] == pytest.approx(added.sum() / mass_before(result).sum(), rel=1e-12)
+    assert s["contact_added_mass_max"] >= s["contact_added_mass_final"] > 0.0
+    assert s["contact_mass_nodes"] == grown.size
+
+
+def mass_before(result):
+    """The model's masses after its own mass scaling (rebuilt: the run's model holds the grown ones)."""
+    return mpfem.Scene.from_dict(_scene()).build_model().masses.mass
+
+
+def test_energy_balance_closes(runs):
+    """ETOTAL (with the kinetic energy the accretion takes, booked as the term's ALLWK) stays within
+    1 % of the wall work (ENERGY_ERROR_WARNING), like the run without the option."""
+    for flag in (False, True):
+        E = runs[flag].history["energy"]
+        assert np.max(np.abs(E["ETOTAL"] - E["ETOTAL"][0])) < 0.01 * np.max(np.abs(E["ALLWK"])), flag
+
+
+def test_adding_mass_keeps_momentum_and_books_the_kinetic_energy():
+    """grow_masses on random nodes: sum m v (half-step) and sum (m v + dt/2 f) (on-step) are the
+    same before and after to round-off, and the energy it returns is the change of the solver's
+    on-step kinetic energy (``on_step_kinetic_energy``, another code path) to round-off."""
+    rng = np.random.default_rng(15)
+    n = 200
+    mass0 = rng.uniform(1e-9, 2e-9, n)
+    mass, inv_mass = mass0.copy(), 1.0 / mass0
+    v = rng.standard_normal((n, 3))
+    force = rng.standard_normal((n, 3)) * 1e-2
+    k_row = np.where(rng.uniform(size=n) < 0.5, rng.uniform(0.0, 5e3, n), 0.0)
+    row0 = mass0 * (2.0 / 5e-8) ** 2
+    half_dt, omega2_max = 2.5e-8, (2.0 * 0.9 / 5e-8) ** 2
+    p_half, p_on = (mass[:, None] * v).sum(0), (mass[:, None] * v + half_dt * force).sum(0)
+    ke0 = solver_kernels.on_step_kinetic_energy(mass, v, force, inv_mass, half_dt)
+    d_energy, added, new_nodes, omega2 = grow_masses(k_row, row0, mass0, mass, inv_mass, v, force, half_dt,
+                                                     omega2_max)
+    ke1 = solver_kernels.on_step_kinetic_energy(mass, v, force, inv_mass, half_dt)
+    scale = np.abs(mass[:, None] * v).sum(0)
+    assert new_nodes > 0 and added == pytest.approx((mass - mass0).sum(), rel=1e-12)
+    np.testing.assert_allclose((mass[:, None] * v).sum(0), p_half, rtol=0, atol=1e-14 * scale.max())
+    np.testing.assert_allclose((mass[:, None] * v + half_dt * force).sum(0), p_on, rtol=0, atol=1e-14 * scale.max())
+    assert d_energy < 0.0 and d_energy == pytest.approx(ke1 - ke0, rel=1e-9)
+    assert omega2 <= omega2_max * (1 + 1e-12)  # every node with springs within the target's frequency
+
+
+def test_resume_gives_the_same_bits(tmp_path):
+    """A run resumed from a checkpoint taken after mass was added ends with the same positions,
+    masses and energies as the uninterrupted run."""
+    from mpfem.scene import resume
+
+    scene = _scene()
+    scene["solver"]["duration"] = 0.5 * PRESS
+    whole = mpfem.Scene.from_dict(scene).simulation(out_dir=tmp_path / "a", checkpoint_every=60).run()
+    saved = tmp_path / "saved.h5"
+    shutil.copy(tmp_path / "a" / "checkpoint.h5", saved)
+    resumed = resume(saved)
+    assert 0 < resumed._loop.state.step < whole.summary["steps"]
+    again = resumed.run()
+    assert np.array_equal(again.state.x, whole.state.x)
+    assert np.array_equal(again.model.masses.mass, whole.model.masses.mass)
+    for key, values in whole.history["energy"].items():
+        assert np.array_equal(again.history["energy"][key], values), key
+
+
+def test_option_is_checked():
+    """A non-boolean option is an InputError naming the key; the periodic cell refuses it."""
+    from mpfem.compaction import CompactionSpec
+
+    scene = _scene()
+    scene["solver"]["contact_mass_scaling"] = "yes"
+    with pytest.raises(InputError, match="solver.contact_mass_scaling"):
+        mpfem.Scene.from_dict(scene)
+    with pytest.raises(InputError, match="solver.contact_mass_scaling"):
+        CompactionSpec(cell="periodic", contact_mass_scaling=True)
