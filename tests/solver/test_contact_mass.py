@@ -90,6 +90,21 @@ def test_added_mass_only_on_contact_nodes(runs):
     assert s["contact_mass_nodes"] == grown.size
 
 
+def test_target_is_within_the_assembled_critical_increment(runs):
+    """The target is below 2 / sqrt(lambda_max(M^-1 (K + S))) of the assembled operator with the
+    masses the run ended with (scipy eigsh on K and the touching walls' springs S, assembled
+    apart from the solver: study.stability.critical_increment; contact springs are not in it).
+    Measured: 1.02x the target before the mass was added, more after; the solver's Gershgorin
+    rule, which the added mass is sized by, is the conservative one."""
+    from mpfem.study.stability import critical_increment
+
+    model = runs[True].model
+    walls = [t for t in mpfem.Scene.from_dict(_scene()).build_terms() if getattr(t, "kind", "") == "wall"]
+    for wall in walls:
+        wall.bind(model)
+    assert TARGET_DT <= critical_increment(model, walls)
+
+
 def mass_before(result):
     """The model's masses after its own mass scaling (rebuilt: the run's model holds the grown ones)."""
     return mpfem.Scene.from_dict(_scene()).build_model().masses.mass
