@@ -60,15 +60,15 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
     if opts.get("contact_mass_scaling"):
         kw["contact_mass_scaling"] = True
     spec = CompactionSpec(to_density=to_density, threads=threads, **kw)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = CompactionTest(spec).run()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     s, macro = result.summary, result.macro
     rho, sigma = np.asarray(macro["relative_density"]), np.asarray(macro["Sigma_a"])
     order = np.argsort(rho, kind="stable")
     curve = {f"{d:g}": float(np.interp(d, rho[order], sigma[order])) for d in DENSITIES if rho.max() >= d - 1e-3}
     return {"run": name, "steps": s["steps"], "dt": s["dt"], "target_dt": spec.mass_scaling["target_dt"],
-            "wall_s": wall, "elements": s["elements"],
+            "wall_s": wall, "cpu_s": cpu, "elements": s["elements"],
             "max_penetration_mm": s.get("max_penetration"),
             "overlap_volume_fraction_max": s.get("overlap_volume_fraction_max"),
             "max_ke_ie_ratio": s.get("max_ke_ie_ratio"), "energy_balance_error": s.get("energy_balance_error"),
@@ -102,7 +102,7 @@ def main() -> None:
         if args.json:
             continue
         print(f"{r['run']:>10}: steps {r['steps']}, dt {r['dt']:.3g} s (target {r['target_dt']}), "
-              f"wall {r['wall_s']:.1f} s, max penetration {r['max_penetration_mm']}, "
+              f"wall {r['wall_s']:.1f} s (CPU {r.get('cpu_s', float('nan')):.1f} s), max penetration {r['max_penetration_mm']}, "
               f"overlap fraction max {r['overlap_volume_fraction_max']}, KE/IE {r['max_ke_ie_ratio']}, "
               f"energy error {r['energy_balance_error']}, limited by {r['increment_limited_by']}")
         print(f"{'':>12}Sigma_a {r['sigma_a_MPa']}, max rel. error vs reference {r.get('max_rel_error_vs_reference')}")
