@@ -43,6 +43,7 @@ RUNS = {
                   "scale": REFERENCE_STIFFER},
     "selective": {"stiffness": "geometric", "contact_mass_scaling": True},
     "selective_f3": {"stiffness": "geometric", "contact_mass_scaling": True, "scale": 3.0},
+    "selective_f10": {"stiffness": "geometric", "contact_mass_scaling": True, "scale": REFERENCE_STIFFER},
     "reference_geometric": {"stiffness": "geometric", "target_dt": REFERENCE_DT_FRACTION * DEFAULT_TARGET_DT,
                             "scale": REFERENCE_STIFFER},
 }
@@ -67,6 +68,9 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
     rho, sigma = np.asarray(macro["relative_density"]), np.asarray(macro["Sigma_a"])
     order = np.argsort(rho, kind="stable")
     curve = {f"{d:g}": float(np.interp(d, rho[order], sigma[order])) for d in DENSITIES if rho.max() >= d - 1e-3}
+    added = result.result.history.get("terms", {}).get("contact_mass", {}).get("added_mass")
+    added_at = None if added is None else {
+        f"{d:g}": float(np.interp(d, rho[order], np.asarray(added)[order])) for d in DENSITIES if rho.max() >= d - 1e-3}
     return {"run": name, "steps": s["steps"], "dt": s["dt"], "target_dt": spec.mass_scaling["target_dt"],
             "wall_s": wall, "cpu_s": cpu, "elements": s["elements"],
             "max_penetration_mm": s.get("max_penetration"),
@@ -74,7 +78,7 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
             "max_ke_ie_ratio": s.get("max_ke_ie_ratio"), "energy_balance_error": s.get("energy_balance_error"),
             "increment_limited_by": s.get("increment_limited_by"), "sigma_a_MPa": curve,
             "contact_added_mass_max": s.get("contact_added_mass_max"),
-            "contact_added_mass_final": s.get("contact_added_mass_final")}
+            "contact_added_mass_final": s.get("contact_added_mass_final"), "contact_added_mass_at": added_at}
 
 
 def main() -> None:
@@ -101,14 +105,15 @@ def main() -> None:
             r["max_rel_error_vs_reference"] = max(errs) if errs else None
         if args.json:
             continue
+        cpu = r.get("cpu_s", float("nan"))
         print(f"{r['run']:>10}: steps {r['steps']}, dt {r['dt']:.3g} s (target {r['target_dt']}), "
-              f"wall {r['wall_s']:.1f} s (CPU {r.get('cpu_s', float('nan')):.1f} s), max penetration {r['max_penetration_mm']}, "
+              f"wall {r['wall_s']:.1f} s (CPU {cpu:.1f} s), max penetration {r['max_penetration_mm']}, "
               f"overlap fraction max {r['overlap_volume_fraction_max']}, KE/IE {r['max_ke_ie_ratio']}, "
               f"energy error {r['energy_balance_error']}, limited by {r['increment_limited_by']}")
         print(f"{'':>12}Sigma_a {r['sigma_a_MPa']}, max rel. error vs reference {r.get('max_rel_error_vs_reference')}")
         if r.get("contact_added_mass_max") is not None:
             print(f"{'':>12}contact added mass (fraction of the model mass): max {r['contact_added_mass_max']:.4g}, "
-                  f"final {r['contact_added_mass_final']:.4g}")
+                  f"final {r['contact_added_mass_final']:.4g}, at the densities {r.get('contact_added_mass_at')}")
     if args.json:
         print(json.dumps(rows, indent=1))
 
