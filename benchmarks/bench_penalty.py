@@ -81,6 +81,39 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
             "contact_added_mass_final": s.get("contact_added_mass_final"), "contact_added_mass_at": added_at}
 
 
+def overhead(steps: int, threads: int | None) -> dict:
+    """CPU time per step of the selective mass scaling term's ``apply`` (springs summed, masses
+    grown) against the whole step, over the first ``steps`` steps of the ``selective`` run."""
+    from mpfem.compaction import CompactionSpec, CompactionTest
+    from mpfem.solver.contact_mass import ContactMassScaling
+
+    spent = [0.0]
+    apply = ContactMassScaling.apply
+
+    def timed(self, model, state):
+        c0 = time.process_time()
+        apply(self, model, state)
+        spent[0] += time.process_time() - c0
+
+    test = CompactionTest(CompactionSpec(contact_mass_scaling=True, threads=threads))
+    build = test.simulation
+
+    def first_steps():
+        sim = build()
+        sim.max_steps = steps
+        return sim
+
+    test.simulation = first_steps
+    ContactMassScaling.apply = timed
+    try:
+        c0 = time.process_time()
+        test.run()
+        total = time.process_time() - c0
+    finally:
+        ContactMassScaling.apply = apply
+    return {"steps": steps, "cpu_s": total, "contact_mass_apply_cpu_s": spent[0], "share": spent[0] / total}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--to-density", type=float, default=0.85)
@@ -89,7 +122,11 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--save-reference", help="write the reference run's row to this JSON file")
     ap.add_argument("--reference", help="read the reference row from this JSON file (not run again)")
+    ap.add_argument("--overhead-steps", type=int, help="only time the selective term's share over N steps")
     args = ap.parse_args()
+    if args.overhead_steps:
+        print(json.dumps(overhead(args.overhead_steps, args.threads)))
+        return
     rows = [run(n, args.to_density, args.threads) for n in args.runs.split(",")]
     if args.reference:
         with open(args.reference) as f:
