@@ -4,6 +4,13 @@ the stress-density curve against a reference run (4x smaller target increment, 1
 springs than the mass-based run).
 
     python benchmarks/bench_penalty.py [--to-density 0.85] [--runs geometric,mass,reference] [--json]
+    python benchmarks/bench_penalty.py --runs geometric,selective,reference_geometric [--save-reference F]
+
+``selective``: the geometric default springs with contact-aware selective mass scaling
+(``contact_mass_scaling``), at the target increment; its accuracy check ``reference_geometric``
+is the geometric springs 10x stiffer (f = 10) at a 4x smaller target, without selective mass
+scaling (the springs then cut its increment further). ``--save-reference F`` writes the
+reference's row to F (JSON) and ``--reference F`` reads it instead of running it again.
 
 Runs one after the other (each ~0.2-1.5 min on one core); prints one row per run and the
 largest relative difference of Sigma_a against the reference at rho 0.6, 0.7, 0.8 (and 0.85).
@@ -34,6 +41,11 @@ RUNS = {
     "mass_s0.3": {"stiffness": "mass", "scale": 3.0},  # s = 0.3: the most that keeps one pair within the bound
     "reference": {"stiffness": "mass", "target_dt": REFERENCE_DT_FRACTION * DEFAULT_TARGET_DT,
                   "scale": REFERENCE_STIFFER},
+    "selective": {"stiffness": "geometric", "contact_mass_scaling": True},
+    "selective_f3": {"stiffness": "geometric", "contact_mass_scaling": True, "scale": 3.0},
+    "selective_f10": {"stiffness": "geometric", "contact_mass_scaling": True, "scale": REFERENCE_STIFFER},
+    "reference_geometric": {"stiffness": "geometric", "target_dt": REFERENCE_DT_FRACTION * DEFAULT_TARGET_DT,
+                            "scale": REFERENCE_STIFFER},
 }
 
 
@@ -46,20 +58,60 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
         kw["mass_scaling"] = {"target_dt": opts["target_dt"]}
     if "scale" in opts:
         kw["contact_penalty_scale"] = kw["wall_penalty_scale"] = opts["scale"]
+    if opts.get("contact_mass_scaling"):
+        kw["contact_mass_scaling"] = True
     spec = CompactionSpec(to_density=to_density, threads=threads, **kw)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     result = CompactionTest(spec).run()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     s, macro = result.summary, result.macro
     rho, sigma = np.asarray(macro["relative_density"]), np.asarray(macro["Sigma_a"])
     order = np.argsort(rho, kind="stable")
     curve = {f"{d:g}": float(np.interp(d, rho[order], sigma[order])) for d in DENSITIES if rho.max() >= d - 1e-3}
+    added = result.result.history.get("terms", {}).get("contact_mass", {}).get("added_mass")
+    added_at = None if added is None else {
+        f"{d:g}": float(np.interp(d, rho[order], np.asarray(added)[order])) for d in DENSITIES if rho.max() >= d - 1e-3}
     return {"run": name, "steps": s["steps"], "dt": s["dt"], "target_dt": spec.mass_scaling["target_dt"],
-            "wall_s": wall, "elements": s["elements"],
+            "wall_s": wall, "cpu_s": cpu, "elements": s["elements"],
             "max_penetration_mm": s.get("max_penetration"),
             "overlap_volume_fraction_max": s.get("overlap_volume_fraction_max"),
             "max_ke_ie_ratio": s.get("max_ke_ie_ratio"), "energy_balance_error": s.get("energy_balance_error"),
-            "increment_limited_by": s.get("increment_limited_by"), "sigma_a_MPa": curve}
+            "increment_limited_by": s.get("increment_limited_by"), "sigma_a_MPa": curve,
+            "contact_added_mass_max": s.get("contact_added_mass_max"),
+            "contact_added_mass_final": s.get("contact_added_mass_final"), "contact_added_mass_at": added_at}
+
+
+def overhead(steps: int, threads: int | None) -> dict:
+    """CPU time per step of the selective mass scaling term's ``apply`` (springs summed, masses
+    grown) against the whole step, over the first ``steps`` steps of the ``selective`` run."""
+    from mpfem.compaction import CompactionSpec, CompactionTest
+    from mpfem.solver.contact_mass import ContactMassScaling
+
+    spent = [0.0]
+    apply = ContactMassScaling.apply
+
+    def timed(self, model, state):
+        c0 = time.process_time()
+        apply(self, model, state)
+        spent[0] += time.process_time() - c0
+
+    test = CompactionTest(CompactionSpec(contact_mass_scaling=True, threads=threads))
+    build = test.simulation
+
+    def first_steps():
+        sim = build()
+        sim.max_steps = steps
+        return sim
+
+    test.simulation = first_steps
+    ContactMassScaling.apply = timed
+    try:
+        c0 = time.process_time()
+        test.run()
+        total = time.process_time() - c0
+    finally:
+        ContactMassScaling.apply = apply
+    return {"steps": steps, "cpu_s": total, "contact_mass_apply_cpu_s": spent[0], "share": spent[0] / total}
 
 
 def main() -> None:
@@ -68,9 +120,21 @@ def main() -> None:
     ap.add_argument("--runs", default="geometric,mass,reference")
     ap.add_argument("--threads", type=int)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--save-reference", help="write the reference run's row to this JSON file")
+    ap.add_argument("--reference", help="read the reference row from this JSON file (not run again)")
+    ap.add_argument("--overhead-steps", type=int, help="only time the selective term's share over N steps")
     args = ap.parse_args()
+    if args.overhead_steps:
+        print(json.dumps(overhead(args.overhead_steps, args.threads)))
+        return
     rows = [run(n, args.to_density, args.threads) for n in args.runs.split(",")]
-    ref = next((r for r in rows if r["run"] == "reference"), None)
+    if args.reference:
+        with open(args.reference) as f:
+            rows.append(json.load(f))
+    ref = next((r for r in rows if r["run"].startswith("reference")), None)
+    if args.save_reference and ref is not None:
+        with open(args.save_reference, "w") as f:
+            json.dump(ref, f, indent=1)
     for r in rows:
         if ref is not None:
             errs = [abs(r["sigma_a_MPa"][d] / ref["sigma_a_MPa"][d] - 1.0) for d in ref["sigma_a_MPa"]
@@ -78,11 +142,15 @@ def main() -> None:
             r["max_rel_error_vs_reference"] = max(errs) if errs else None
         if args.json:
             continue
+        cpu = r.get("cpu_s", float("nan"))
         print(f"{r['run']:>10}: steps {r['steps']}, dt {r['dt']:.3g} s (target {r['target_dt']}), "
-              f"wall {r['wall_s']:.1f} s, max penetration {r['max_penetration_mm']}, "
+              f"wall {r['wall_s']:.1f} s (CPU {cpu:.1f} s), max penetration {r['max_penetration_mm']}, "
               f"overlap fraction max {r['overlap_volume_fraction_max']}, KE/IE {r['max_ke_ie_ratio']}, "
               f"energy error {r['energy_balance_error']}, limited by {r['increment_limited_by']}")
         print(f"{'':>12}Sigma_a {r['sigma_a_MPa']}, max rel. error vs reference {r.get('max_rel_error_vs_reference')}")
+        if r.get("contact_added_mass_max") is not None:
+            print(f"{'':>12}contact added mass (fraction of the model mass): max {r['contact_added_mass_max']:.4g}, "
+                  f"final {r['contact_added_mass_final']:.4g}, at the densities {r.get('contact_added_mass_at')}")
     if args.json:
         print(json.dumps(rows, indent=1))
 
