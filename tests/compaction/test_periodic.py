@@ -230,3 +230,32 @@ def test_bcc_cell_isostatic_coordination_and_cubic_symmetry(bcc_packing):
     axial, lateral = s["curve"][-1]["axial_cauchy"], s["curve"][-1]["lateral_cauchy"]
     assert axial > 1.0
     assert abs(axial - lateral) < 0.04 * axial
+
+
+class _EveryImage(PeriodicContact):
+    """The periodic contact placing every ghost copy at every increment and testing the
+    rebuild on the placed copies (the code path before the nearby-images restriction)."""
+
+    def _select(self, x, allowed):
+        super()._select(x, allowed)
+        self.active = np.arange(self.ghost_src.size, dtype=np.int64)
+
+    def _moved(self, x_ref, limit2):
+        from mpfem.contact.search import max_displacement2
+
+        return max_displacement2(self.inner.search.slaves, self._xs.x, x_ref) > limit2
+
+
+def test_nearby_images_give_the_bits_of_every_image(bcc_packing, monkeypatch):
+    """Only the ghosts in an allowed pair are placed and folded (contact.periodic, cost): a bcc
+    closed-die run through several broad-phase rebuilds ends with the same bits as placing all
+    26 copies of each particle at every increment (another code path). The rebuild test's
+    rounding differs between the two (module docstring): equal bits say it decided alike."""
+    spec = CompactionSpec(cell="periodic", path="closed-die", to_strain=0.06, friction=0.2, history_every=100)
+    nearby = CompactionTest(spec, packing=bcc_packing).run()
+    monkeypatch.setattr("mpfem.contact.periodic.PeriodicContact", _EveryImage)
+    every = CompactionTest(spec, packing=bcc_packing).run()
+    builds = nearby.summary["contact.broad_phase_builds"]
+    assert builds == every.summary["contact.broad_phase_builds"] and builds > 2
+    for key in ("Sigma_a", "Sigma_r", "relative_density", "work"):
+        assert np.array_equal(nearby.macro[key], every.macro[key]), key

@@ -35,9 +35,18 @@ Limits: a particle must be smaller than the cell's smallest edge less two skins 
 the copies in the 27 cells around its own). When a particle's cell w_p changes at a rebuild,
 its ghost parts take new offsets, and the friction history of the contacts with those images
 restarts (they are new slots to the kernels). ParticleContact's initial-overlap check does not
-see overlaps with images (lattice packings have none). Every particle carries 26 ghost copies
-of its surface: the extended arrays are 27 times the surface (the broad phase skips the copies
-that may touch nothing).
+see overlaps with images (lattice packings have none).
+
+Cost: every particle carries 26 ghost copies of its surface (the extended arrays are 27 times
+the surface), but only the copies in an allowed pair (the *active* ghosts of the last rebuild)
+are placed, zeroed and folded back at each increment; the others can touch nothing until the
+next rebuild, which places every copy again before the broad phase sees them. The rebuild test
+(some contact node moved more than half a skin since the last build) is taken over the copies
+without placing them: a ghost of source a at offset o moved by u_a + o dL since the build (u_a
+its source's displacement, dL the cell's edge change), and the offsets of a particle are a
+product set ({-1, 0, 1} - w_p per axis, its own place included), so the largest move over them
+is sum_d max_o (u_a,d + o_d dL_d)^2. The forces, the rebuild times and so the results are
+those of placing every copy at every increment, to the bit up to the rounding of that test.
 """
 
 from __future__ import annotations
@@ -127,23 +136,38 @@ class PeriodicContact(CheckpointedTerm):
         self.inner.bind(ext)
         bp = self.inner.search
         self.inner.search = _GhostBroadPhase(bp.tris, bp.tri_part, bp.slaves, bp.slave_part,
-                                             np.zeros_like(bp.allowed), bp.skin, self._select)
+                                             np.zeros_like(bp.allowed), bp.skin, self._select, self._moved)
         # the ghost slaves of the inner term, mapped to their source nodes (for the row sums)
         sl = self.inner.slaves
+        self.n_real_slaves = int(np.count_nonzero(sl < n))  # the real ones first (sorted)
         self.slave_src = np.where(sl < n, sl, self.ghost_src[np.maximum(sl - n, 0)])
         self.spring_nodes = np.unique(self.slave_src)
         self._xs = _ProxyState(ext.geometry.X)
+        #: the ghost nodes (indices into ghost_src) of the ghost parts in an allowed pair at the
+        #: last rebuild, ascending; the edge lengths then (module docstring, cost)
+        self.active = np.zeros(0, dtype=np.int64)
+        self._L_build = np.asarray(L0, dtype=np.float64).copy()
         self.n_active_ghosts = 0
         self._work = 0.0
         self._L_prev = np.asarray(L0, dtype=np.float64).copy()
         self._F_prev = np.zeros(3)
 
     def _extend(self, state) -> None:
+        """The real nodes and the active ghosts into the extended state (module docstring, cost)."""
         L, Ldot = self.cell(state.t)
         e = self._xs
-        extend_images(state.x, state.v, self.ghost_src, self.ghost_part, self.offsets, np.asarray(L, dtype=np.float64),
-                      np.asarray(Ldot, dtype=np.float64), e.x, e.v)
+        extend_active(state.x, state.v, self.ghost_src, self.ghost_part, self.offsets, np.asarray(L, dtype=np.float64),
+                      np.asarray(Ldot, dtype=np.float64), self.active, e.x, e.v, e.force)
         e.t, e.dt, e.step = state.t, state.dt, state.step
+
+    def _moved(self, x_ref: np.ndarray, limit2: float) -> bool:
+        """Whether some contact node, real or ghost, moved more than sqrt(limit2) mm since the
+        last build (module docstring, cost); x_ref the broad phase's reference positions."""
+        L, _ = self.cell(self._xs.t)
+        n_real = self.n_real_slaves
+        dL = np.asarray(L, dtype=np.float64) - self._L_build
+        return image_displacement2(self.inner.slaves[:n_real], self.node_part, self.wrap, self._xs.x,
+                                   x_ref[:n_real], dL) > limit2
 
     def _select(self, x: np.ndarray, allowed: np.ndarray) -> None:
         """Before each broad-phase build: wrap the particles into the cell frame, place the
@@ -151,6 +175,8 @@ class PeriodicContact(CheckpointedTerm):
         P, n, e = self.n_parts, self.n_real, self._xs
         L, Ldot = self.cell(e.t)
         L, Ldot = np.asarray(L, dtype=np.float64), np.asarray(Ldot, dtype=np.float64)
+        extend_images(x[:n], e.v[:n], self.ghost_src, self.ghost_part, self.offsets, L, Ldot, x, e.v)  # every copy
+        self._L_build = L.copy()
         surf = self.surface_nodes
         lo = np.full((P, 3), np.inf)
         hi = np.full((P, 3), -np.inf)
@@ -183,6 +209,9 @@ class PeriodicContact(CheckpointedTerm):
                     allowed[i, j] = allowed[j, i] = 1
                     active += 1
         self.n_active_ghosts = active
+        ghost_touches = allowed[P:].any(axis=1)
+        self.active = np.ascontiguousarray(np.flatnonzero(ghost_touches[self.ghost_part]), dtype=np.int64)
+        e.force[:] = 0.0  # the copies no longer active keep no force (apply zeroes the active ones only)
 
     def _copy(self, q: int, o) -> int:
         """Part index in the extended model of particle q's copy at offset o (cells): q itself
@@ -198,12 +227,11 @@ class PeriodicContact(CheckpointedTerm):
     def apply(self, model, state) -> None:
         self._extend(state)
         e, n = self._xs, self.n_real
-        e.force[:] = 0.0
         self.inner.apply(self.ext, e)
         # work of the cell's deformation on the particles: the images move by s dL beyond their
         # sources, against the forces on them (the solver sees the sources' motion only)
         L, _ = self.cell(state.t)
-        F = fold_images(e.force, self.ghost_src, self.ghost_part, self.offsets, n, state.force)
+        F = fold_active(e.force, self.ghost_src, self.ghost_part, self.offsets, n, self.active, state.force)
         self._work += float(np.dot(0.5 * (F + self._F_prev), L - self._L_prev))
         self._F_prev, self._L_prev = F, L.copy()
 
@@ -282,6 +310,66 @@ def extend_images(x, v, src, part, offsets, L, Ldot, xe, ve):
 
 
 @nb.njit(cache=True)
+def extend_active(x, v, src, part, offsets, L, Ldot, active, xe, ve, fe):
+    """extend_images for the real nodes and the ghosts listed in ``active`` only, and their
+    forces fe zeroed (the other ghosts keep their places and zero forces; module docstring)."""
+    n = x.shape[0]
+    for i in range(n):
+        for d in range(3):
+            xe[i, d] = x[i, d]
+            ve[i, d] = v[i, d]
+            fe[i, d] = 0.0
+    for k in range(active.shape[0]):
+        g = active[k]
+        a = src[g]
+        for d in range(3):
+            s = offsets[part[g], d]
+            xe[n + g, d] = x[a, d] + s * L[d]
+            ve[n + g, d] = v[a, d] + s * Ldot[d]
+            fe[n + g, d] = 0.0
+
+
+@nb.njit(cache=True)
+def image_displacement2(nodes, node_part, wrap, x, x_ref, dL):
+    """Largest squared move (mm^2) since the last build over the contact nodes ``nodes`` and
+    all their ghost copies: sum_d max over o_d in {-1, 0, 1} - wrap_p,d of
+    (x_a,d - x_ref,d + o_d dL_d)^2 (module docstring, cost)."""
+    best = 0.0
+    for i in range(nodes.shape[0]):
+        a = nodes[i]
+        p = node_part[a]
+        total = 0.0
+        for d in range(3):
+            u = x[a, d] - x_ref[i, d]
+            m = 0.0
+            for c in range(-1, 2):
+                w = u + (c - wrap[p, d]) * dL[d]
+                if w * w > m:
+                    m = w * w
+            total += m
+        if total > best:
+            best = total
+    return best
+
+
+@nb.njit(cache=True)
+def fold_active(fe, src, part, offsets, n, active, force):
+    """fold_images over the real nodes and the ghosts in ``active`` (the others carry no force)."""
+    F = np.zeros(3)
+    for i in range(n):
+        for d in range(3):
+            force[i, d] += fe[i, d]
+    for k in range(active.shape[0]):
+        g = active[k]
+        a = src[g]
+        for d in range(3):
+            f = fe[n + g, d]
+            force[a, d] += f
+            F[d] -= f * offsets[part[g], d]
+    return F
+
+
+@nb.njit(cache=True)
 def fold_images(fe, src, part, offsets, n, force):
     """force[i] += fe[i] (real nodes), force[src_g] += fe[n + g] (images: N); returns the cell's
     force F_d = -sum_g fe[n + g, d] o_g,d (N), whose work over dL is the cell's on the particles."""
@@ -301,13 +389,21 @@ def fold_images(fe, src, part, offsets, n, force):
 class _GhostBroadPhase(BroadPhase):
     """ParticleContact's broad phase with a hook that decides the allowed pairs before each build."""
 
-    def __init__(self, tris, tri_part, slaves, slave_part, allowed, skin, select):
+    def __init__(self, tris, tri_part, slaves, slave_part, allowed, skin, select, moved):
         super().__init__(tris, tri_part, slaves, slave_part, allowed, skin)
         self.select = select
+        self.moved = moved
 
     def build(self, x: np.ndarray) -> None:
         self.select(x, self.allowed)
         super().build(x)
+
+    def update(self, x: np.ndarray) -> bool:
+        """BroadPhase.update with the move test over the ghosts' virtual places (module docstring)."""
+        if self.n_builds == 0 or self.moved(self.x_ref, self._limit2):
+            self.build(x)
+            return True
+        return False
 
 
 class _ExtendedModel:
