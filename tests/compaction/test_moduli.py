@@ -93,9 +93,11 @@ def test_probe_segment_survives_a_checkpoint(tmp_path):
     prog.advance(seg0.end_time(), 1.0, 1.0)
     seg = prog.current
     assert seg.stop == "probe"
-    t_mid = seg.t_start + 0.9 * seg.duration / 9  # late in the first stage's hold
-    prog.observe(t_mid, np.array([1.0, 2.0, 3.0]))
+    assert seg.stages == 10  # the settle hold and the normal stages (a cell without shear)
+    t_mid = seg.t_start + 1.9 * seg.duration / seg.stages  # late in the first probe's hold
+    prog.observe(t_mid, np.arange(1.0, 7.0))
     assert np.allclose(seg.strain(t_mid) - seg.strain_start, [1e-4, 0.0, 0.0])
+    assert np.allclose(seg.strain(0.9 * seg.duration / seg.stages + seg.t_start), seg.strain_start)  # settling
     assert np.allclose(seg.strain(seg.end_time()), seg.strain_start)
     control = ProgrammeControl(prog, [], np.ones(3), 0.6)
     from mpfem.io.checkpoint import read_checkpoint, write_checkpoint
@@ -103,7 +105,8 @@ def test_probe_segment_survives_a_checkpoint(tmp_path):
     write_checkpoint(tmp_path / "c.h5", {"programme": control.checkpoint_state()}, {"builder": "test"})
     prog.segments = []
     control.restore_state(read_checkpoint(tmp_path / "c.h5")[0]["programme"])
-    assert prog.current.probe[0][2] == [1.0, 2.0, 3.0] and prog.current.probe[0][3] == 1
+    assert prog.current.probe[1][2] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0] and prog.current.probe[1][3] == 1
+    assert prog.current.stages == 10
 
 
 @pytest.mark.slow

@@ -288,7 +288,7 @@ class CompactionTest:
         else:
             control = ProgrammeControl(self.programme, walls, self.lengths0, self.solid_volume, contact)
         s = self.spec
-        return Simulation(model, walls + [control] + others, duration=self.duration,
+        return Simulation(model, walls + [control] + others + self._probe_terms(), duration=self.duration,
                           dt_safety=scene.solver.dt_safety, history_every=s.history_every,
                           fields_every=s.fields_every, out_dir=self.out_dir, threads=s.threads,
                           progress=self._progress, stop=self._programme_done,
@@ -312,14 +312,23 @@ class CompactionTest:
         contact = PeriodicContact(ParticleContact(**options), cell.geometry)
         others = [t for t in others if t.name != "contact"]
         control = ProgrammeControl(self.programme, [], self.lengths0, self.solid_volume, contact,
-                                   stress_source=cell.stresses)
+                                   stress_source=cell.stresses, shear_source=cell.shear_stresses)
+        self.programme.probe_shear = True  # the cell shears: the moduli probe runs its shear stages
         self.cell = cell
-        return Simulation(model, [contact, cell, control] + others, duration=self.duration,
+        return Simulation(model, [contact, cell, control] + others + self._probe_terms(), duration=self.duration,
                           dt_safety=scene.solver.dt_safety, history_every=s.history_every,
                           fields_every=s.fields_every, out_dir=self.out_dir, threads=s.threads,
                           progress=self._progress, stop=self._programme_done,
                           checkpoint_every=s.checkpoint_every, name="compact",
                           spec={"builder": "compaction", "compaction": asdict(s)})
+
+    def _probe_terms(self) -> list:
+        """The damping of the moduli probe's holds (compaction.moduli), when a step probes."""
+        if not any(step.probe for step in self.steps):
+            return []
+        from mpfem.compaction.moduli import ProbeDamping
+
+        return [ProbeDamping(self.programme)]
 
     def edge_lengths(self, state) -> np.ndarray:
         """Current edge lengths of the cell (mm), from the wall positions at state.t."""

@@ -76,9 +76,15 @@ PROBE_STRAIN = 1.0e-4
 #: stress of the stage is the mean over the second half of the hold (compaction.moduli).
 PROBE_RAMP_TRANSITS = 20.0
 PROBE_HOLD_TRANSITS = 40.0
-#: The strain offsets the probe visits in order, in units of the probe strain, per axis j:
-#: +h e_j, -h e_j, back to the start (sequential central differences about one state).
-PROBE_STAGES = ((1.0, 0), (-1.0, 0), (0.0, 0), (1.0, 1), (-1.0, 1), (0.0, 1), (1.0, 2), (-1.0, 2), (0.0, 2))
+#: The strain offsets the probe visits in order, in units of the probe strain, per Voigt
+#: component j (0-2 normal Hencky, 3-5 engineering shear yz, zx, xy): a first hold at the start
+#: strains (the state settles from the loading step before any probe), then +h e_j, -h e_j, back
+#: to the start (sequential central differences about one state). The wall cell runs the
+#: settle and normal stages only (``PROBE_NORMAL_STAGES``), the periodic cell all of them.
+PROBE_STAGES = ((0.0, 0),
+                (1.0, 0), (-1.0, 0), (0.0, 0), (1.0, 1), (-1.0, 1), (0.0, 1), (1.0, 2), (-1.0, 2), (0.0, 2),
+                (1.0, 3), (-1.0, 3), (0.0, 3), (1.0, 4), (-1.0, 4), (0.0, 4), (1.0, 5), (-1.0, 5), (0.0, 5))
+PROBE_NORMAL_STAGES = 10
 
 
 
@@ -232,30 +238,42 @@ class Segment:
     t_end: float | None = None
     strain_end: np.ndarray | None = None
     stress_start: float = 0.0  # the measure (MPa) when the segment started
-    #: a probe segment (stop "probe"): per stage [sum of sigma (3) over the first and the second
-    #: quarter of the hold's second half, their counts] (compaction.moduli); ``ramp`` its ramp
-    #: time, ``target`` the probe strain, ``duration`` the whole probe
+    #: a probe segment (stop "probe"): per stage [sum of the Voigt stress (6, compressive
+    #: positive) over the first and the second quarter of the hold's second half, their counts]
+    #: (compaction.moduli); ``ramp`` its ramp time, ``target`` the probe strain, ``duration``
+    #: the whole probe, ``stages`` how many of PROBE_STAGES it runs
     probe: list | None = None
+    stages: int = PROBE_NORMAL_STAGES
 
     def probe_stage(self, t: float) -> tuple[int, float]:
         """(stage index, fraction of the stage's hold elapsed; < 0 while ramping) at time t."""
-        stage_time = self.duration / len(PROBE_STAGES)
+        stage_time = self.duration / self.stages
         u = min(max(t - self.t_start, 0.0), self.duration * (1.0 - 1e-12))
         k = int(u // stage_time)
         return k, (u - k * stage_time - self.ramp) / (stage_time - self.ramp)
 
     def probe_offset(self, k: int) -> np.ndarray:
+        """(6,) Voigt strain offset of probe stage k (normal Hencky, engineering shear)."""
         amount, axis = PROBE_STAGES[k] if k >= 0 else (0.0, 0)
-        return self.target * amount * np.eye(3)[axis]
+        return self.target * amount * np.eye(6)[axis]
+
+    def _probe_strain(self, t: float) -> np.ndarray:
+        """(6,) the probe's Voigt strain offset at time t (smooth step from stage to stage)."""
+        u = max(t - self.t_start, 0.0)
+        k, _ = self.probe_stage(t)
+        stage_time = self.duration / self.stages
+        r = min((u - k * stage_time) / self.ramp, 1.0)
+        before, after = self.probe_offset(k - 1), self.probe_offset(k)
+        return before + (after - before) * smooth_step(r)
+
+    def shear(self, t: float) -> np.ndarray:
+        """(3,) engineering shear strains (yz, zx, xy) of the cell: the probe's, 0 elsewhere."""
+        return self._probe_strain(t)[3:] if self.stop == "probe" else np.zeros(3)
 
     def strain(self, t: float) -> np.ndarray:
         u = max(t - self.t_start, 0.0)
         if self.stop == "probe":
-            k, _ = self.probe_stage(t)
-            stage_time = self.duration / len(PROBE_STAGES)
-            r = min((u - k * stage_time) / self.ramp, 1.0)
-            before, after = self.probe_offset(k - 1), self.probe_offset(k)
-            return self.strain_start + before + (after - before) * smooth_step(r)
+            return self.strain_start + self._probe_strain(t)[:3]
         if self.stop is None:
             return self.strain_start + self.span * smooth_step(u / self.duration)
         return self.strain_start + self.span * min(self.travel(u), 1.0)
@@ -303,6 +321,8 @@ class Programme:
         #: why the programme ended early (None: it ran every step)
         self.stopped_by: str | None = None
         self.last_loading: ProgrammeStep | None = None
+        #: the probe runs the shear stages too (a cell that shears: the periodic one)
+        self.probe_shear = False
         self.start_step(0, 0.0, np.zeros(3), 0.0, 0.0)
 
     # -- planning ---------------------------------------------------------------------------
@@ -316,9 +336,10 @@ class Programme:
         where = None if self.plain else f"step[{index}]"
         if step.probe is not None:
             ramp, hold = self.probe_times()
-            seg = Segment(index, t, strain.copy(), np.zeros(3), len(PROBE_STAGES) * (ramp + hold), stop="probe",
+            stages = len(PROBE_STAGES) if self.probe_shear else PROBE_NORMAL_STAGES
+            seg = Segment(index, t, strain.copy(), np.zeros(3), stages * (ramp + hold), stop="probe",
                           target=step.probe_strain, ramp=ramp, stress_start=axial_stress,
-                          probe=[[[0.0] * 3, 0, [0.0] * 3, 0] for _ in PROBE_STAGES])
+                          probe=[[[0.0] * 6, 0, [0.0] * 6, 0] for _ in range(stages)], stages=stages)
         elif step.unload:
             prev = self.last_loading
             iso = prev is not None and not isinstance(prev.path, (list, tuple)) and path_name(prev.path) == "Iso"
@@ -372,8 +393,9 @@ class Programme:
         return PROBE_RAMP_TRANSITS * transit, PROBE_HOLD_TRANSITS * transit
 
     def observe(self, t: float, sigma: np.ndarray) -> None:
-        """Accumulate the cell's per-axis Cauchy stress (MPa, compressive positive) during the
-        second half of each probe stage's hold (two windows: the relaxation check)."""
+        """Accumulate the cell's Voigt Cauchy stress (6,: normal, then yz, zx, xy; MPa,
+        compressive positive, i.e. -sigma) during the second half of each probe stage's hold
+        (two windows: the relaxation check)."""
         seg = self.current
         if seg.stop != "probe" or self.finished_at is not None:
             return
@@ -419,6 +441,13 @@ class Programme:
         if self.finished_at is not None:
             t = min(t, self.finished_at)
         return seg.strain(t)
+
+    def shear(self, t: float) -> np.ndarray:
+        """(3,) the cell's engineering shear strains (yz, zx, xy) at time t (the probe's)."""
+        seg = self.current
+        if self.finished_at is not None:
+            t = min(t, self.finished_at)
+        return seg.shear(t)
 
     def advance(self, t: float, axial_stress: float, mean_stress: float) -> None:
         """Called at every increment with the cell's stresses (MPa, compressive positive): end
@@ -494,10 +523,13 @@ class ProgrammeControl:
     name = "programme"
 
     def __init__(self, programme: Programme, walls: list, lengths0, solid_volume: float, contact=None,
-                 stress_source=None):
+                 stress_source=None, shear_source=None):
         """``stress_source``: ``f(t) -> (3,)`` per-axis Cauchy stress (MPa, compressive positive)
-        of a cell without walls (the periodic cell's homogenised stress); None: the walls'."""
+        of a cell without walls (the periodic cell's homogenised stress); None: the walls'.
+        ``shear_source``: ``f(t) -> (3,)`` its shear stresses -(sigma_yz, sigma_zx, sigma_xy)
+        (MPa) for the probe of a cell that shears; None: zeros."""
         self.stress_source = stress_source
+        self.shear_source = shear_source
         self.programme = programme
         self.lengths0 = np.asarray(lengths0, dtype=np.float64)
         self.walls = walls  # x0, x1, y0, y1, z0, z1
@@ -532,7 +564,8 @@ class ProgrammeControl:
     def apply(self, model, state) -> None:
         self._state = state
         axial, mean, sigma = self.stresses(state.t)
-        self.programme.observe(state.t, sigma)
+        shear = np.zeros(3) if self.shear_source is None else self.shear_source(state.t)
+        self.programme.observe(state.t, np.concatenate([sigma, shear]))
         if self._filtered is None:
             self._filtered = (axial, mean)
         w = 1.0 / STRESS_FILTER_INCREMENTS

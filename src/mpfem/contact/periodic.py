@@ -1,22 +1,25 @@
 """Particle contact in a periodic cell: ghost images of the particles, folded back.
 
-The particles tile space with the cell, a box of edge lengths L(t) (mm, the cell follows the
-prescribed macroscopic deformation). A particle near a face meets the images of the particles
+The particles tile space with the cell, a parallelepiped of edge vectors the columns of the cell
+matrix H(t) (mm; a box of edge lengths L(t) is H = diag(L); the cell follows the prescribed
+macroscopic deformation, shear included). A particle near a face meets the images of the particles
 on the opposite side, its own image included (one particle in a cubic cell is the simple-cubic
 packing). The contact kernels are those of ``mpfem.contact.penalty.ParticleContact``, run on an
 extended model with *ghost parts*: for every particle p, 26 copies of its surface (its surface
 nodes and facets, the same connectivity, the same penalty stiffnesses) at::
 
-    x_ghost = x[src] + o * L(t),     v_ghost = v[src] + o * dL/dt
+    x_ghost = x[src] + H(t) o,     v_ghost = v[src] + dH/dt o
 
 with o an integer offset (cells) from the ghost part's table. Which copies may touch is decided
 at each broad-phase rebuild (the contact set is fixed between rebuilds, as in ParticleContact):
 
 - frame: the cell placed around the particles' mean centre (bounding-box centres); particle p
-  lies in its cell w_p of that frame (w_p in {-1, 0, 1}^3, else InstabilityError), so its
-  wrapped copy is W_p = x_p - w_p L; the ghost table of p holds the offsets
+  lies in its cell w_p of that frame (w_p = floor of its fractional coordinates H^-1 (c_p -
+  origin), in {-1, 0, 1}^3, else InstabilityError), so its wrapped copy is W_p = x_p - H w_p;
+  the ghost table of p holds the offsets
   {-1, 0, 1}^3 - w_p less 0 (the particle itself), which contains W_p and its 26 neighbours;
-- pairs: W_p with W_q + s L for s in {-1, 0, 1}^3, when their bounding boxes come within
+- pairs: W_p with W_q + H s for s in {-1, 0, 1}^3, when their bounding boxes (translated with
+  the copies) come within
   GHOST_MARGIN_SKINS skins; once per physical contact (W_p with W_q + s is W_q with W_p - s):
   p < q, or p = q (its own image) with the first non-zero component of s positive.
 
@@ -27,9 +30,9 @@ total contact force on the real nodes is zero (momentum is conserved). The sprin
 ghost nodes are added to their sources' rows too (a ghost node moves with its source and
 carries its mass), so the stable increment counts both ends of every spring.
 
-Energy: the images move by o dL beyond their sources, which the solver does not see; the work
-of the cell's deformation on the particles, ALLWK += -sum_ghosts f_g . (o dL) (trapezoidal
-rule), keeps the energy balance.
+Energy: the images move by dH o beyond their sources, which the solver does not see; the work
+of the cell's deformation on the particles, ALLWK += -sum_ghosts f_g . (dH o_g) = F : dH with
+the cell force F_ij = -sum_g f_g,i o_g,j (trapezoidal rule), keeps the energy balance.
 
 Limits: a particle must be smaller than the cell's smallest edge less two skins (it meets only
 the copies in the 27 cells around its own). When a particle's cell w_p changes at a rebuild,
@@ -42,11 +45,10 @@ the surface), but only the copies in an allowed pair (the *active* ghosts of the
 are placed, zeroed and folded back at each increment; the others can touch nothing until the
 next rebuild, which places every copy again before the broad phase sees them. The rebuild test
 (some contact node moved more than half a skin since the last build) is taken over the copies
-without placing them: a ghost of source a at offset o moved by u_a + o dL since the build (u_a
-its source's displacement, dL the cell's edge change), and the offsets of a particle are a
-product set ({-1, 0, 1} - w_p per axis, its own place included), so the largest move over them
-is sum_d max_o (u_a,d + o_d dL_d)^2. The forces, the rebuild times and so the results are
-those of placing every copy at every increment, to the bit up to the rounding of that test.
+without placing them: a ghost of source a at offset o moved by u_a + dH o since the build (u_a
+its source's displacement, dH the cell matrix's change), o over the 27 offsets {-1, 0, 1}^3 -
+w_p (its own place included). The forces, the rebuild times and so the results are those of
+placing every copy at every increment, to the bit up to the rounding of that test.
 """
 
 from __future__ import annotations
@@ -90,8 +92,9 @@ class PeriodicContact(CheckpointedTerm):
     """Penalty contact of the particles with each other and with their periodic images.
 
     contact: an unbound ``ParticleContact`` (friction, penalty, skin, tau_max as usual; no
-    ``pairs``). cell: ``cell(t) -> (L (3,), dL/dt (3,))`` the cell's edge lengths (mm) and their
-    rates (mm/s) at time t.
+    ``pairs``). cell: ``cell(t) -> (H (3, 3), dH/dt (3, 3))`` the cell matrix (mm, edge vectors
+    as columns) and its rate (mm/s) at time t; a box may give its edge lengths L (3,) and their
+    rates instead (H = diag(L)).
     """
 
     name = "contact"
@@ -106,12 +109,12 @@ class PeriodicContact(CheckpointedTerm):
     def bind(self, model) -> None:
         tris, owner, part = model.surface_triangles, model.surface_owner, model.surface_part
         P, n = len(model.parts), model.n_nodes
-        L0, _ = self.cell(0.0)
+        L0, _ = self._cell(0.0)
         self.n_real, self.n_parts = n, P
         self.node_part = model.topology.node_part
         self.surface_nodes = model.surface_nodes
         #: cell index of each particle in the frame of the last rebuild, and each ghost part's
-        #: offset o (cells): ghost part g = p * 26 + k of particle p at x[src] + o L
+        #: offset o (cells): ghost part g = p * 26 + k of particle p at x[src] + H o
         self.wrap = np.zeros((P, 3), dtype=np.int64)
         self.offsets = np.ascontiguousarray(np.tile(image_offsets(np.zeros(3, dtype=np.int64)), (P, 1)))
         self.ghost_part_src = np.repeat(np.arange(P), IMAGES)
@@ -131,7 +134,7 @@ class PeriodicContact(CheckpointedTerm):
         self.ghost_src = np.ascontiguousarray(np.concatenate(ghost_src), dtype=np.int64)
         self.ghost_part = np.ascontiguousarray(np.concatenate(ghost_part), dtype=np.int64)
         ext = _ExtendedModel(model, self, np.concatenate([tris, *g_tris]), np.concatenate([owner, *g_owner]),
-                             np.concatenate([part, *g_part]), L0)
+                             np.concatenate([part, *g_part]), L0)  # L0: the cell matrix H at t = 0
         self.ext = ext
         self.inner.bind(ext)
         bp = self.inner.search
@@ -146,45 +149,51 @@ class PeriodicContact(CheckpointedTerm):
         #: the ghost nodes (indices into ghost_src) of the ghost parts in an allowed pair at the
         #: last rebuild, ascending; the edge lengths then (module docstring, cost)
         self.active = np.zeros(0, dtype=np.int64)
-        self._L_build = np.asarray(L0, dtype=np.float64).copy()
+        self._H_build = L0.copy()  # the cell matrix at the last rebuild
         self.n_active_ghosts = 0
         self._work = 0.0
-        self._L_prev = np.asarray(L0, dtype=np.float64).copy()
-        self._F_prev = np.zeros(3)
+        self._H_prev = L0.copy()
+        self._F_prev = np.zeros((3, 3))
+
+    def _cell(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(H (3, 3) mm, dH/dt (3, 3) mm/s) at time t, from ``cell`` (a box's L: diagonal)."""
+        H, Hdot = self.cell(t)
+        H, Hdot = np.asarray(H, dtype=np.float64), np.asarray(Hdot, dtype=np.float64)
+        if H.ndim == 1:
+            H, Hdot = np.diag(H), np.diag(Hdot)
+        return np.ascontiguousarray(H), np.ascontiguousarray(Hdot)
 
     def _extend(self, state) -> None:
         """The real nodes and the active ghosts into the extended state (module docstring, cost)."""
-        L, Ldot = self.cell(state.t)
+        H, Hdot = self._cell(state.t)
         e = self._xs
-        extend_active(state.x, state.v, self.ghost_src, self.ghost_part, self.offsets, np.asarray(L, dtype=np.float64),
-                      np.asarray(Ldot, dtype=np.float64), self.active, e.x, e.v, e.force)
+        extend_active(state.x, state.v, self.ghost_src, self.ghost_part, self.offsets, H, Hdot, self.active,
+                      e.x, e.v, e.force)
         e.t, e.dt, e.step = state.t, state.dt, state.step
 
     def _moved(self, x_ref: np.ndarray, limit2: float) -> bool:
         """Whether some contact node, real or ghost, moved more than sqrt(limit2) mm since the
         last build (module docstring, cost); x_ref the broad phase's reference positions."""
-        L, _ = self.cell(self._xs.t)
+        H, _ = self._cell(self._xs.t)
         n_real = self.n_real_slaves
-        dL = np.asarray(L, dtype=np.float64) - self._L_build
         return image_displacement2(self.inner.slaves[:n_real], self.node_part, self.wrap, self._xs.x,
-                                   x_ref[:n_real], dL) > limit2
+                                   x_ref[:n_real], H - self._H_build) > limit2
 
     def _select(self, x: np.ndarray, allowed: np.ndarray) -> None:
         """Before each broad-phase build: wrap the particles into the cell frame, place the
         images, and decide which copies may touch (module docstring)."""
         P, n, e = self.n_parts, self.n_real, self._xs
-        L, Ldot = self.cell(e.t)
-        L, Ldot = np.asarray(L, dtype=np.float64), np.asarray(Ldot, dtype=np.float64)
-        extend_images(x[:n], e.v[:n], self.ghost_src, self.ghost_part, self.offsets, L, Ldot, x, e.v)  # every copy
-        self._L_build = L.copy()
+        H, Hdot = self._cell(e.t)
+        extend_images(x[:n], e.v[:n], self.ghost_src, self.ghost_part, self.offsets, H, Hdot, x, e.v)  # every copy
+        self._H_build = H.copy()
         surf = self.surface_nodes
         lo = np.full((P, 3), np.inf)
         hi = np.full((P, 3), -np.inf)
         np.minimum.at(lo, self.node_part[surf], x[surf])
         np.maximum.at(hi, self.node_part[surf], x[surf])
         centre = 0.5 * (lo + hi)
-        origin = centre.mean(axis=0) - 0.5 * L
-        wrap = np.floor((centre - origin) / L).astype(np.int64)
+        origin = centre.mean(axis=0) - H @ np.full(3, 0.5)
+        wrap = np.floor(np.linalg.solve(H, (centre - origin).T).T).astype(np.int64)
         if np.abs(wrap).max() > 1:
             raise InstabilityError("a particle left the periodic cell's frame by more than one cell edge",
                                    step=e.step, time=e.t, where=f"particle {int(np.abs(wrap).max(axis=1).argmax())}",
@@ -193,14 +202,14 @@ class PeriodicContact(CheckpointedTerm):
             self.wrap[:] = wrap
             for p in range(P):
                 self.offsets[p * IMAGES:(p + 1) * IMAGES] = image_offsets(wrap[p])
-            extend_images(x[:n], e.v[:n], self.ghost_src, self.ghost_part, self.offsets, L, Ldot, x, e.v)
+            extend_images(x[:n], e.v[:n], self.ghost_src, self.ghost_part, self.offsets, H, Hdot, x, e.v)
         allowed[:] = 0
         margin = GHOST_MARGIN_SKINS * self.inner.search.skin
-        a_lo, a_hi = lo - wrap * L, hi - wrap * L  # the wrapped copies W_p = x_p - w_p L
+        a_lo, a_hi = lo - wrap @ H.T, hi - wrap @ H.T  # the wrapped copies W_p = x_p - H w_p
         a_idx = np.array([self._copy(p, -wrap[p]) for p in range(P)])
         active = 0
         for s in CUBE:
-            b_lo, b_hi = a_lo + s * L, a_hi + s * L
+            b_lo, b_hi = a_lo + H @ s, a_hi + H @ s
             near = np.all((a_lo[:, None] - margin <= b_hi[None]) & (b_lo[None] - margin <= a_hi[:, None]), axis=2)
             self_ok = _positive(s) if s.any() else False
             for p, q in zip(*np.nonzero(near)):
@@ -228,12 +237,12 @@ class PeriodicContact(CheckpointedTerm):
         self._extend(state)
         e, n = self._xs, self.n_real
         self.inner.apply(self.ext, e)
-        # work of the cell's deformation on the particles: the images move by s dL beyond their
+        # work of the cell's deformation on the particles: the images move by dH o beyond their
         # sources, against the forces on them (the solver sees the sources' motion only)
-        L, _ = self.cell(state.t)
+        H, _ = self._cell(state.t)
         F = fold_active(e.force, self.ghost_src, self.ghost_part, self.offsets, n, self.active, state.force)
-        self._work += float(np.dot(0.5 * (F + self._F_prev), L - self._L_prev))
-        self._F_prev, self._L_prev = F, L.copy()
+        self._work += float(np.sum(0.5 * (F + self._F_prev) * (H - self._H_prev)))
+        self._F_prev, self._H_prev = F, H.copy()
 
     def stable_dt(self, model) -> float:
         return model.penalty_stable_increment(*self.penalty_springs(model))
@@ -293,24 +302,29 @@ class PeriodicContact(CheckpointedTerm):
 
 
 @nb.njit(cache=True)
-def extend_images(x, v, src, part, offsets, L, Ldot, xe, ve):
+def extend_images(x, v, src, part, offsets, H, Hdot, xe, ve):
     """xe, ve (n + g, 3): the real nodes' x, v (mm, mm/s), then the images
-    x_g = x[src_g] + o_g * L, v_g = v[src_g] + o_g * dL/dt, o_g = offsets[part_g] (cells)."""
+    x_g = x[src_g] + H o_g, v_g = v[src_g] + dH/dt o_g, o_g = offsets[part_g] (cells; H (3, 3) mm)."""
     n = x.shape[0]
     for i in range(n):
         for d in range(3):
             xe[i, d] = x[i, d]
             ve[i, d] = v[i, d]
     for g in range(src.shape[0]):
-        a = src[g]
-        for d in range(3):
-            s = offsets[part[g], d]
-            xe[n + g, d] = x[a, d] + s * L[d]
-            ve[n + g, d] = v[a, d] + s * Ldot[d]
+        _place(x, v, src[g], offsets[part[g]], H, Hdot, n + g, xe, ve)
+
+
+@nb.njit(cache=True, inline="always")
+def _place(x, v, a, o, H, Hdot, i, xe, ve):
+    """xe[i] = x[a] + H o, ve[i] = v[a] + dH/dt o (for a diagonal H the products with its zeros
+    add exact zeros: the same bits as x + o_d L_d)."""
+    for d in range(3):
+        xe[i, d] = x[a, d] + (H[d, 0] * o[0] + H[d, 1] * o[1] + H[d, 2] * o[2])
+        ve[i, d] = v[a, d] + (Hdot[d, 0] * o[0] + Hdot[d, 1] * o[1] + Hdot[d, 2] * o[2])
 
 
 @nb.njit(cache=True)
-def extend_active(x, v, src, part, offsets, L, Ldot, active, xe, ve, fe):
+def extend_active(x, v, src, part, offsets, H, Hdot, active, xe, ve, fe):
     """extend_images for the real nodes and the ghosts listed in ``active`` only, and their
     forces fe zeroed (the other ghosts keep their places and zero forces; module docstring)."""
     n = x.shape[0]
@@ -321,41 +335,42 @@ def extend_active(x, v, src, part, offsets, L, Ldot, active, xe, ve, fe):
             fe[i, d] = 0.0
     for k in range(active.shape[0]):
         g = active[k]
-        a = src[g]
+        _place(x, v, src[g], offsets[part[g]], H, Hdot, n + g, xe, ve)
         for d in range(3):
-            s = offsets[part[g], d]
-            xe[n + g, d] = x[a, d] + s * L[d]
-            ve[n + g, d] = v[a, d] + s * Ldot[d]
             fe[n + g, d] = 0.0
 
 
 @nb.njit(cache=True)
-def image_displacement2(nodes, node_part, wrap, x, x_ref, dL):
+def image_displacement2(nodes, node_part, wrap, x, x_ref, dH):
     """Largest squared move (mm^2) since the last build over the contact nodes ``nodes`` and
-    all their ghost copies: sum_d max over o_d in {-1, 0, 1} - wrap_p,d of
-    (x_a,d - x_ref,d + o_d dL_d)^2 (module docstring, cost)."""
+    all their ghost copies: max over o in {-1, 0, 1}^3 - wrap_p of |x_a - x_ref + dH o|^2
+    (module docstring, cost; dH (3, 3) mm the cell matrix's change)."""
     best = 0.0
+    u = np.empty(3)
     for i in range(nodes.shape[0]):
         a = nodes[i]
         p = node_part[a]
-        total = 0.0
         for d in range(3):
-            u = x[a, d] - x_ref[i, d]
-            m = 0.0
-            for c in range(-1, 2):
-                w = u + (c - wrap[p, d]) * dL[d]
-                if w * w > m:
-                    m = w * w
-            total += m
-        if total > best:
-            best = total
+            u[d] = x[a, d] - x_ref[i, d]
+        for c0 in range(-1, 2):
+            o0 = c0 - wrap[p, 0]
+            for c1 in range(-1, 2):
+                o1 = c1 - wrap[p, 1]
+                for c2 in range(-1, 2):
+                    o2 = c2 - wrap[p, 2]
+                    total = 0.0
+                    for d in range(3):
+                        w = u[d] + dH[d, 0] * o0 + dH[d, 1] * o1 + dH[d, 2] * o2
+                        total += w * w
+                    if total > best:
+                        best = total
     return best
 
 
 @nb.njit(cache=True)
 def fold_active(fe, src, part, offsets, n, active, force):
     """fold_images over the real nodes and the ghosts in ``active`` (the others carry no force)."""
-    F = np.zeros(3)
+    F = np.zeros((3, 3))
     for i in range(n):
         for d in range(3):
             force[i, d] += fe[i, d]
@@ -365,15 +380,16 @@ def fold_active(fe, src, part, offsets, n, active, force):
         for d in range(3):
             f = fe[n + g, d]
             force[a, d] += f
-            F[d] -= f * offsets[part[g], d]
+            for j in range(3):
+                F[d, j] -= f * offsets[part[g], j]
     return F
 
 
 @nb.njit(cache=True)
 def fold_images(fe, src, part, offsets, n, force):
     """force[i] += fe[i] (real nodes), force[src_g] += fe[n + g] (images: N); returns the cell's
-    force F_d = -sum_g fe[n + g, d] o_g,d (N), whose work over dL is the cell's on the particles."""
-    F = np.zeros(3)
+    force F_ij = -sum_g fe[n + g, i] o_g,j (N), whose work F : dH is the cell's on the particles."""
+    F = np.zeros((3, 3))
     for i in range(n):
         for d in range(3):
             force[i, d] += fe[i, d]
@@ -382,7 +398,8 @@ def fold_images(fe, src, part, offsets, n, force):
         for d in range(3):
             f = fe[n + g, d]
             force[a, d] += f
-            F[d] -= f * offsets[part[g], d]
+            for j in range(3):
+                F[d, j] -= f * offsets[part[g], j]
     return F
 
 
@@ -409,10 +426,10 @@ class _GhostBroadPhase(BroadPhase):
 class _ExtendedModel:
     """The fields of a model that ParticleContact reads, with the ghost parts appended."""
 
-    def __init__(self, model, term, tris, owner, part, L0):
-        shift = term.offsets[term.ghost_part]
+    def __init__(self, model, term, tris, owner, part, H0):
+        shift = term.offsets[term.ghost_part] @ H0.T  # H0 o per ghost node
         g = model.geometry
-        X = np.ascontiguousarray(np.concatenate([g.X, g.X[term.ghost_src] + shift * L0]))
+        X = np.ascontiguousarray(np.concatenate([g.X, g.X[term.ghost_src] + shift]))
         self.geometry = dataclasses.replace(g, X=X)  # the elements stay the real ones
         n = model.n_nodes
         self.n_nodes = X.shape[0]

@@ -9,7 +9,7 @@ One step (central difference with half-step velocities; JAX-MD's velocity-Verlet
 
 History at t uses the on-step velocity v(t) = v(t - dt/2) + dt_new/2 * f / m.
 Energies (mJ): ALLKE kinetic, ALLIE internal (elastic + plastic), ALLPD plastic dissipation,
-ALLVD bulk-viscosity dissipation, ALLWK work of the walls (and of decaying initial-overlap offsets) on the body, ALLCE stored penalty
+ALLVD bulk-viscosity dissipation (and any term's damping), ALLWK work of the walls (and of decaying initial-overlap offsets) on the body, ALLCE stored penalty
 energy, ALLFD friction dissipation, ETOTAL = ALLKE + ALLIE + ALLVD + ALLFD + ALLCE - ALLWK
 (constant in an exact integration, equal to the initial kinetic energy).
 """
@@ -607,6 +607,7 @@ class _History:
             wk += e.get("ALLWK", 0.0)
             ce += e.get("ALLCE", 0.0)
             fd += e.get("ALLFD", 0.0)
+            vd += e.get("ALLVD", 0.0)  # a term's viscous dissipation (the moduli probe's damping)
         return {"ALLKE": ke, "ALLIE": ie, "ALLPD": pd, "ALLVD": vd, "ALLWK": wk, "ALLCE": ce, "ALLFD": fd,
                 "ETOTAL": ke + ie + vd + fd + ce - wk}
 
