@@ -125,3 +125,62 @@ def test_simple_cubic_lattice_of_elastic_spheres_periodic_probe_is_symmetric_and
     assert m["relaxation"] < 0.02
     assert m["asymmetry"] < 0.02
     assert m["anisotropy"] < 1.05
+
+
+def _probe_programme():
+    from mpfem.compaction.programme import Programme, ProgrammeStep
+
+    steps = [ProgrammeStep(path="iso", to_strain=0.01).check("step[0]"), ProgrammeStep(probe="moduli").check("step[1]")]
+    prog = Programme(steps, 0.6, 1300.0)
+    prog.advance(prog.current.end_time(), 1.0, 1.0)
+    return prog
+
+
+def test_probe_damping_acts_in_the_holds_only_and_books_its_dissipation():
+    """ProbeDamping: zero during the loading step and the probe's ramps, f = -alpha m v during
+    its holds, and the energy it takes, alpha dt sum m v^2 per increment (the dissipation of a
+    dashpot force -alpha m v over dt at velocity v), is its ALLVD."""
+    from mpfem.compaction.moduli import ProbeDamping
+
+    prog = _probe_programme()
+    seg = prog.current
+    stage = seg.duration / seg.stages
+    term = ProbeDamping(prog)
+    term.mass = np.array([2.0e-9, 3.0e-9])
+    assert term.alpha(seg.t_start - 1e-9) == 0.0 and term.alpha(seg.t_start + 0.5 * seg.ramp) == 0.0
+    assert term.alpha(seg.t_start + stage + 0.5 * seg.ramp) == 0.0  # the next stage's ramp
+    t_hold = seg.t_start + seg.ramp + 0.5 * (stage - seg.ramp)
+    alpha = term.alpha(t_hold)
+    assert alpha > 0.0
+
+    class _S:
+        t, dt, v, force = t_hold, 1e-8, np.array([[1.0, 2.0, 0.0], [0.0, 0.0, 3.0]]), np.zeros((2, 3))
+
+    term.apply(None, _S)
+    assert np.allclose(_S.force, -alpha * term.mass[:, None] * _S.v, rtol=1e-14)
+    assert term.energies()["ALLVD"] == pytest.approx(alpha * 1e-8 * (2e-9 * 5.0 + 3e-9 * 9.0), rel=1e-14)
+
+
+def test_probe_damping_decays_an_oscillator_as_stated():
+    """A mass on a spring (omega = 20 alpha, underdamped) integrated by the solver's central
+    difference with the damping kernel: over the first half of a hold its energy falls as
+    exp(-alpha t) (the amplitude as exp(-alpha t / 2)), i.e. the amplitude by PROBE_DAMPING_DECAY
+    (module docstring). Reference: the damped oscillator's exact decay; tolerance 10 % of the
+    decade count (the discrete increment and the phase of the energy at the end, omega dt = 0.01)."""
+    from mpfem.compaction.moduli import PROBE_DAMPING_DECAY, mass_damping, probe_damping_alpha
+
+    hold = 1.0e-4
+    alpha = probe_damping_alpha(hold)
+    m, omega = 1.0e-9, 20.0 * alpha
+    dt = 0.01 / omega
+    x, v = np.array([[1.0e-3, 0.0, 0.0]]), np.zeros((1, 3))
+    steps = int(0.5 * hold / dt)
+    energy0 = 0.5 * m * omega**2 * x[0, 0] ** 2
+    for _ in range(steps):
+        f = -m * omega**2 * x
+        mass_damping(f, v, np.array([m]), alpha)
+        v += dt * f / m
+        x += dt * v
+    energy = 0.5 * m * omega**2 * x[0, 0] ** 2 + 0.5 * m * v[0, 0] ** 2
+    decades = np.log10(energy0 / energy) / 2.0  # amplitude decades
+    assert decades == pytest.approx(np.log10(1.0 / PROBE_DAMPING_DECAY), rel=0.1)

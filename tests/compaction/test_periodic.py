@@ -49,7 +49,8 @@ def _affine(model, packing, factor):
 
 
 def _forces(model, x, L):
-    term = PeriodicContact(ParticleContact(penalty_scale=1.0), lambda t: (np.asarray(L, float), np.zeros(3)))
+    term = PeriodicContact(ParticleContact(penalty_scale=1.0),
+                           lambda t: (np.asarray(L, float), np.zeros_like(np.asarray(L, float))))
     term.bind(model)
     state = _State(x)
     term.apply(model, state)
@@ -86,6 +87,29 @@ def test_particle_moved_by_a_period_feels_the_same_forces(bcc_packing):
     assert np.allclose(f1, f0, rtol=0, atol=1e-9 * np.abs(f0).max())
     f2, _ = _forces(model, x0 + np.array([0.37, -0.21, 0.55]), L)
     assert np.allclose(f2, f0, rtol=0, atol=1e-9 * np.abs(f0).max())
+
+
+def test_sheared_cell_particle_moved_by_a_cell_vector_feels_the_same_forces(bcc_packing):
+    """A sheared cell, H = (I + Gamma) 0.95 I with engineering shears (0.04, -0.03, 0.05), the
+    particles' centres moved with it: moving particle 1 by the cell vectors H e_x - H e_z (a
+    whole period, across two faces), or every particle by any vector, gives the same physical
+    configuration, so every node feels the same force to round-off; the folded forces sum to zero."""
+    from mpfem.compaction.periodic import cell_matrix
+
+    model = _model(bcc_packing)
+    H = cell_matrix(0.95 * np.ones(3), [0.04, -0.03, 0.05])
+    centres = np.array([p.centroid for p in bcc_packing.particles])
+    x0 = model.geometry.X + ((H - np.eye(3)) @ centres.T).T[model.topology.node_part]  # the centres at H c
+    f0, term = _forces(model, x0, H)
+    scale = np.abs(f0).max()
+    assert scale > 0 and term.n_active_ghosts > 0
+    assert np.abs(f0.sum(axis=0)).max() < 1e-12 * np.abs(f0).sum()
+    x = x0.copy()
+    x[model.topology.node_part == 1] += H @ np.array([1.0, 0.0, -1.0])
+    f1, _ = _forces(model, x, H)
+    assert np.allclose(f1, f0, rtol=0, atol=1e-9 * scale)
+    f2, _ = _forces(model, x0 + np.array([0.37, -0.21, 0.55]), H)
+    assert np.allclose(f2, f0, rtol=0, atol=1e-9 * scale)
 
 
 def test_one_sphere_touches_its_own_images(sc_packing):
