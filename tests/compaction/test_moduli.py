@@ -109,22 +109,44 @@ def test_probe_segment_survives_a_checkpoint(tmp_path):
     assert prog.current.stages == 10
 
 
-@pytest.mark.slow
-def test_simple_cubic_lattice_of_elastic_spheres_periodic_probe_is_symmetric_and_cubic():
-    """One elastic sphere in the periodic cell (the simple-cubic lattice), iso pre-strain 8 %,
-    probe at h = 1e-3 (the contacts' stiffness C h ~ 0.3 MPa stands above the ringing there):
-    relaxed (the stated 2 %), symmetric within the 2 % of issue 14 (measured 0.3 %) and cubic:
-    the three E_i within 5 % of each other (the lattice's symmetry; measured 298-308 MPa, the
-    mesh of the sphere is not cubic). The wall-cell probe of the same sphere does not relax
-    (the sphere rattles between the walls; docs/compaction.md), so it is not compared here."""
-    spec = CompactionSpec(cell="periodic", steps=[{"path": "iso", "to_strain": 0.08, "duration": 3e-3},
-                                                  {"probe": "moduli", "probe_strain": 1e-3}],
+def _sphere_probe(cell):
+    """One elastic sphere (R 0.5, spacing 1, mesh 0.15 mm: the simple-cubic lattice in the
+    periodic cell), frictionless, iso pre-strain 8 % in 3e-3 s, probe h = 1e-3 (the contacts'
+    stiffness C h ~ 0.3 MPa), shipped penalties."""
+    spec = CompactionSpec(cell=cell, steps=[{"path": "iso", "to_strain": 0.08, "duration": 3e-3},
+                                            {"probe": "moduli", "probe_strain": 1e-3}],
                           model="elastic", friction=0.0, history_every=100)
-    result = CompactionTest(spec, packing=lattice_packing("sc", 1, 0.5, 1.0, 0.15)).run()
-    m = result.summary["moduli"]
-    assert m["relaxation"] < 0.02
-    assert m["asymmetry"] < 0.02
-    assert m["anisotropy"] < 1.05
+    return CompactionTest(spec, packing=lattice_packing("sc", 1, 0.5, 1.0, 0.15)).run().summary["moduli"]
+
+
+@pytest.mark.slow
+def test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe():
+    """Issue 14: the elastic limit (one elastic sphere, the sc lattice) probed in the periodic
+    cell and in the wall cell. Frictionless, the contact of the sphere with its image is by
+    symmetry that of a sphere on a rigid flat wall, so the two cells carry the same stiffness up
+    to (i) the penalty springs, which differ between a particle pair and a particle on a wall
+    (3.9 % in stress at the shipped scale 1 over the closed-die path, test_periodic) and (ii) the
+    image being a translate, not a mirror, of the sphere's mesh, so each face's contact is
+    discretised differently (the three axes of one cell differ by 4-28 % on this coarse mesh,
+    measured). Claims: both probes relaxed (the stated 2 %) and symmetric (issue 14: 2 %); the
+    bulk response, the sum of the 3x3 block's entries (the stress response to an iso strain,
+    each axis's discretisation averaged), within 5 % (3.9 % penalty + 1 %); the cubic averages
+    C11 (mean diagonal) and C12 (mean off-diagonal) within 10 % (the axis-to-axis scatter
+    averaged over three axes). The periodic cell's shear block is not checked here: a
+    frictionless sc lattice resists shear only through its pre-stress (a free-rotation mode;
+    test_elastic_cube_filling_the_periodic_cell_gives_the_continuum_shear_modulus checks G)."""
+    walls, periodic = _sphere_probe("walls"), _sphere_probe("periodic")
+    Cw, Cp = np.array(walls["C"]), np.array(periodic["C"])[:3, :3]
+    print("walls", Cw.round(1).tolist(), walls["asymmetry"], walls["relaxation"])
+    print("periodic", np.array(periodic["C"]).round(1).tolist(), periodic["asymmetry"], periodic["relaxation"])
+    for m in (walls, periodic):
+        assert m["relaxation"] < 0.02
+        assert m["asymmetry"] < 0.02
+    assert Cw.sum() == pytest.approx(Cp.sum(), rel=0.05)
+    off = ~np.eye(3, dtype=bool)
+    assert np.diag(Cw).mean() == pytest.approx(np.diag(Cp).mean(), rel=0.10)
+    assert Cw[off].mean() == pytest.approx(Cp[off].mean(), rel=0.10)
+    assert walls["G"] is None and len(periodic["G"]) == 3
 
 
 def _probe_programme():
