@@ -206,3 +206,28 @@ def test_probe_damping_decays_an_oscillator_as_stated():
     energy = 0.5 * m * omega**2 * x[0, 0] ** 2 + 0.5 * m * v[0, 0] ** 2
     decades = np.log10(energy0 / energy) / 2.0  # amplitude decades
     assert decades == pytest.approx(np.log10(1.0 / PROBE_DAMPING_DECAY), rel=0.1)
+
+
+@pytest.mark.slow
+def test_elastic_cube_filling_the_periodic_cell_gives_the_continuum_shear_modulus():
+    """One elastic cube filling the periodic cell (it touches its own images on every face),
+    iso pre-strain 0.2 %, friction 0.2, contact penalty scale 100, then the probe with the
+    cell's shear stages: the faces stick (the probe's shear traction mu h ~ 0.06 MPa is far
+    below the friction limit 0.2 x ~6 MPa), so the tiled cubes are a continuous elastic medium
+    in shear and G_23 = G_13 = G_12 = mu (the Lame constant; the pure shear has no spin and
+    changes no volume, so the Cauchy tangent is mu up to pre-stress terms |p| / mu ~ 1 %) within
+    3 % (that and the stick springs in series, ~0.2 % at scale 100); the normal-shear terms
+    vanish by the cube's symmetry, below 2 % of mu. Measured: G 558.4-559.0 against 555.6 MPa
+    (+0.5 %), normal-shear terms <= 4.0 MPa (0.7 %); ~7 min CPU (1.3 M increments). The normal
+    block is not checked: this cube's is 7-9 % below the continuum's and its first column
+    asymmetric (7.5 %), an open finding (docs/compaction.md)."""
+    spec = CompactionSpec(cell="periodic", steps=[{"path": "iso", "to_strain": PRESTRAIN}, {"probe": "moduli"}],
+                          model="elastic", **MCC, friction=0.2, mass_scaling=None, history_every=100,
+                          contact_penalty_scale=100.0)
+    m = CompactionTest(spec, packing=cube_cell(divisions=2)).run().summary["moduli"]
+    _, mu = lame(MCC["E"], MCC["nu"])
+    C = np.array(m["C"])
+    assert m["relaxation"] < 0.02
+    assert all(g == pytest.approx(mu, rel=0.03) for g in m["G"].values()), m["G"]
+    assert np.abs(C[3:, :3]).max() < 0.02 * mu and np.abs(C[:3, 3:]).max() < 0.02 * mu
+    assert m["shear_anisotropy"] == pytest.approx(1.0, abs=0.01)
