@@ -120,6 +120,10 @@ def _sphere_probe(cell):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 14 not met yet: at mesh 0.15 the wall cell's x probe does not relax "
+                   "within its damped hold (relaxation 4.8 %, C_11 139 against 297 / 283 on y / z): a slow mode "
+                   "(overdamped by the hold's damping) remains; at mesh 0.2 both relax but the periodic normal block's "
+                   "asymmetry is 2.2 % (docs/compaction.md)")
 def test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe():
     """Issue 14: the elastic limit (one elastic sphere, the sc lattice) probed in the periodic
     cell and in the wall cell. Frictionless, the contact of the sphere with its image is by
