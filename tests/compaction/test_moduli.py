@@ -93,9 +93,11 @@ def test_probe_segment_survives_a_checkpoint(tmp_path):
     prog.advance(seg0.end_time(), 1.0, 1.0)
     seg = prog.current
     assert seg.stop == "probe"
-    t_mid = seg.t_start + 0.9 * seg.duration / 9  # late in the first stage's hold
-    prog.observe(t_mid, np.array([1.0, 2.0, 3.0]))
+    assert seg.stages == 10  # the settle hold and the normal stages (a cell without shear)
+    t_mid = seg.t_start + 1.9 * seg.duration / seg.stages  # late in the first probe's hold
+    prog.observe(t_mid, np.arange(1.0, 7.0))
     assert np.allclose(seg.strain(t_mid) - seg.strain_start, [1e-4, 0.0, 0.0])
+    assert np.allclose(seg.strain(0.9 * seg.duration / seg.stages + seg.t_start), seg.strain_start)  # settling
     assert np.allclose(seg.strain(seg.end_time()), seg.strain_start)
     control = ProgrammeControl(prog, [], np.ones(3), 0.6)
     from mpfem.io.checkpoint import read_checkpoint, write_checkpoint
@@ -103,22 +105,133 @@ def test_probe_segment_survives_a_checkpoint(tmp_path):
     write_checkpoint(tmp_path / "c.h5", {"programme": control.checkpoint_state()}, {"builder": "test"})
     prog.segments = []
     control.restore_state(read_checkpoint(tmp_path / "c.h5")[0]["programme"])
-    assert prog.current.probe[0][2] == [1.0, 2.0, 3.0] and prog.current.probe[0][3] == 1
+    assert prog.current.probe[1][2] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0] and prog.current.probe[1][3] == 1
+    assert prog.current.stages == 10
+
+
+def _sphere_probe(cell):
+    """One elastic sphere (R 0.5, spacing 1, mesh 0.15 mm: the simple-cubic lattice in the
+    periodic cell), frictionless, iso pre-strain 8 % in 3e-3 s, probe h = 1e-3 (the contacts'
+    stiffness C h ~ 0.3 MPa), shipped penalties."""
+    spec = CompactionSpec(cell=cell, steps=[{"path": "iso", "to_strain": 0.08, "duration": 3e-3},
+                                            {"probe": "moduli", "probe_strain": 1e-3}],
+                          model="elastic", friction=0.0, history_every=100)
+    return CompactionTest(spec, packing=lattice_packing("sc", 1, 0.5, 1.0, 0.15)).run().summary["moduli"]
 
 
 @pytest.mark.slow
-def test_simple_cubic_lattice_of_elastic_spheres_periodic_probe_is_symmetric_and_cubic():
-    """One elastic sphere in the periodic cell (the simple-cubic lattice), iso pre-strain 8 %,
-    probe at h = 1e-3 (the contacts' stiffness C h ~ 0.3 MPa stands above the ringing there):
-    relaxed (the stated 2 %), symmetric within the 2 % of issue 14 (measured 0.3 %) and cubic:
-    the three E_i within 5 % of each other (the lattice's symmetry; measured 298-308 MPa, the
-    mesh of the sphere is not cubic). The wall-cell probe of the same sphere does not relax
-    (the sphere rattles between the walls; docs/compaction.md), so it is not compared here."""
-    spec = CompactionSpec(cell="periodic", steps=[{"path": "iso", "to_strain": 0.08, "duration": 3e-3},
-                                                  {"probe": "moduli", "probe_strain": 1e-3}],
-                          model="elastic", friction=0.0, history_every=100)
-    result = CompactionTest(spec, packing=lattice_packing("sc", 1, 0.5, 1.0, 0.15)).run()
-    m = result.summary["moduli"]
+@pytest.mark.xfail(strict=True, reason="issue 14 not met yet: at mesh 0.15 the wall cell's x probe does not relax "
+                   "within its damped hold (relaxation 4.8 %, C_11 139 against 297 / 283 on y / z): a slow mode "
+                   "(overdamped by the hold's damping) remains; at mesh 0.2 both relax but the periodic normal block's "
+                   "asymmetry is 2.2 % (docs/compaction.md)")
+def test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe():
+    """Issue 14: the elastic limit (one elastic sphere, the sc lattice) probed in the periodic
+    cell and in the wall cell. Frictionless, the contact of the sphere with its image is by
+    symmetry that of a sphere on a rigid flat wall, so the two cells carry the same stiffness up
+    to (i) the penalty springs, which differ between a particle pair and a particle on a wall
+    (3.9 % in stress at the shipped scale 1 over the closed-die path, test_periodic) and (ii) the
+    image being a translate, not a mirror, of the sphere's mesh, so each face's contact is
+    discretised differently (the three axes of one cell differ by 4-28 % on this coarse mesh,
+    measured). Claims: both probes relaxed (the stated 2 %) and symmetric (issue 14: 2 %); the
+    bulk response, the sum of the 3x3 block's entries (the stress response to an iso strain,
+    each axis's discretisation averaged), within 5 % (3.9 % penalty + 1 %); the cubic averages
+    C11 (mean diagonal) and C12 (mean off-diagonal) within 10 % (the axis-to-axis scatter
+    averaged over three axes). The periodic cell's shear block is not checked here: a
+    frictionless sc lattice resists shear only through its pre-stress (a free-rotation mode;
+    test_elastic_cube_filling_the_periodic_cell_gives_the_continuum_shear_modulus checks G)."""
+    walls, periodic = _sphere_probe("walls"), _sphere_probe("periodic")
+    Cw, Cp = np.array(walls["C"]), np.array(periodic["C"])[:3, :3]
+    print("walls", Cw.round(1).tolist(), walls["asymmetry"], walls["relaxation"])
+    print("periodic", np.array(periodic["C"]).round(1).tolist(), periodic["asymmetry"], periodic["relaxation"])
+    for m in (walls, periodic):
+        assert m["relaxation"] < 0.02
+        assert m["asymmetry"] < 0.02
+    assert Cw.sum() == pytest.approx(Cp.sum(), rel=0.05)
+    off = ~np.eye(3, dtype=bool)
+    assert np.diag(Cw).mean() == pytest.approx(np.diag(Cp).mean(), rel=0.10)
+    assert Cw[off].mean() == pytest.approx(Cp[off].mean(), rel=0.10)
+    assert walls["G"] is None and len(periodic["G"]) == 3
+
+
+def _probe_programme():
+    from mpfem.compaction.programme import Programme, ProgrammeStep
+
+    steps = [ProgrammeStep(path="iso", to_strain=0.01).check("step[0]"), ProgrammeStep(probe="moduli").check("step[1]")]
+    prog = Programme(steps, 0.6, 1300.0)
+    prog.advance(prog.current.end_time(), 1.0, 1.0)
+    return prog
+
+
+def test_probe_damping_acts_in_the_holds_only_and_books_its_dissipation():
+    """ProbeDamping: zero during the loading step and the probe's ramps, f = -alpha m v during
+    its holds, and the energy it takes, alpha dt sum m v^2 per increment (the dissipation of a
+    dashpot force -alpha m v over dt at velocity v), is its ALLVD."""
+    from mpfem.compaction.moduli import ProbeDamping
+
+    prog = _probe_programme()
+    seg = prog.current
+    stage = seg.duration / seg.stages
+    term = ProbeDamping(prog)
+    term.mass = np.array([2.0e-9, 3.0e-9])
+    assert term.alpha(seg.t_start - 1e-9) == 0.0 and term.alpha(seg.t_start + 0.5 * seg.ramp) == 0.0
+    assert term.alpha(seg.t_start + stage + 0.5 * seg.ramp) == 0.0  # the next stage's ramp
+    t_hold = seg.t_start + seg.ramp + 0.5 * (stage - seg.ramp)
+    alpha = term.alpha(t_hold)
+    assert alpha > 0.0
+
+    class _S:
+        t, dt, v, force = t_hold, 1e-8, np.array([[1.0, 2.0, 0.0], [0.0, 0.0, 3.0]]), np.zeros((2, 3))
+
+    term.apply(None, _S)
+    assert np.allclose(_S.force, -alpha * term.mass[:, None] * _S.v, rtol=1e-14)
+    assert term.energies()["ALLVD"] == pytest.approx(alpha * 1e-8 * (2e-9 * 5.0 + 3e-9 * 9.0), rel=1e-14)
+
+
+def test_probe_damping_decays_an_oscillator_as_stated():
+    """A mass on a spring (omega = 20 alpha, underdamped) integrated by the solver's central
+    difference with the damping kernel: over the first half of a hold its energy falls as
+    exp(-alpha t) (the amplitude as exp(-alpha t / 2)), i.e. the amplitude by PROBE_DAMPING_DECAY
+    (module docstring). Reference: the damped oscillator's exact decay; tolerance 10 % of the
+    decade count (the discrete increment and the phase of the energy at the end, omega dt = 0.01)."""
+    from mpfem.compaction.moduli import PROBE_DAMPING_DECAY, mass_damping, probe_damping_alpha
+
+    hold = 1.0e-4
+    alpha = probe_damping_alpha(hold)
+    m, omega = 1.0e-9, 20.0 * alpha
+    dt = 0.01 / omega
+    x, v = np.array([[1.0e-3, 0.0, 0.0]]), np.zeros((1, 3))
+    steps = int(0.5 * hold / dt)
+    energy0 = 0.5 * m * omega**2 * x[0, 0] ** 2
+    for _ in range(steps):
+        f = -m * omega**2 * x
+        mass_damping(f, v, np.array([m]), alpha)
+        v += dt * f / m
+        x += dt * v
+    energy = 0.5 * m * omega**2 * x[0, 0] ** 2 + 0.5 * m * v[0, 0] ** 2
+    decades = np.log10(energy0 / energy) / 2.0  # amplitude decades
+    assert decades == pytest.approx(np.log10(1.0 / PROBE_DAMPING_DECAY), rel=0.1)
+
+
+@pytest.mark.slow
+def test_elastic_cube_filling_the_periodic_cell_gives_the_continuum_shear_modulus():
+    """One elastic cube filling the periodic cell (it touches its own images on every face),
+    iso pre-strain 0.2 %, friction 0.2, contact penalty scale 100, then the probe with the
+    cell's shear stages: the faces stick (the probe's shear traction mu h ~ 0.06 MPa is far
+    below the friction limit 0.2 x ~6 MPa), so the tiled cubes are a continuous elastic medium
+    in shear and G_23 = G_13 = G_12 = mu (the Lame constant; the pure shear has no spin and
+    changes no volume, so the Cauchy tangent is mu up to pre-stress terms |p| / mu ~ 1 %) within
+    3 % (that and the stick springs in series, ~0.2 % at scale 100); the normal-shear terms
+    vanish by the cube's symmetry, below 2 % of mu. Measured: G 558.4-559.0 against 555.6 MPa
+    (+0.5 %), normal-shear terms <= 4.0 MPa (0.7 %); ~7 min CPU (1.3 M increments). The normal
+    block is not checked: this cube's is 7-9 % below the continuum's and its first column
+    asymmetric (7.5 %), an open finding (docs/compaction.md)."""
+    spec = CompactionSpec(cell="periodic", steps=[{"path": "iso", "to_strain": PRESTRAIN}, {"probe": "moduli"}],
+                          model="elastic", **MCC, friction=0.2, mass_scaling=None, history_every=100,
+                          contact_penalty_scale=100.0)
+    m = CompactionTest(spec, packing=cube_cell(divisions=2)).run().summary["moduli"]
+    _, mu = lame(MCC["E"], MCC["nu"])
+    C = np.array(m["C"])
     assert m["relaxation"] < 0.02
-    assert m["asymmetry"] < 0.02
-    assert m["anisotropy"] < 1.05
+    assert all(g == pytest.approx(mu, rel=0.03) for g in m["G"].values()), m["G"]
+    assert np.abs(C[3:, :3]).max() < 0.02 * mu and np.abs(C[:3, 3:]).max() < 0.02 * mu
+    assert m["shear_anisotropy"] == pytest.approx(1.0, abs=0.01)

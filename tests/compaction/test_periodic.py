@@ -49,7 +49,8 @@ def _affine(model, packing, factor):
 
 
 def _forces(model, x, L):
-    term = PeriodicContact(ParticleContact(penalty_scale=1.0), lambda t: (np.asarray(L, float), np.zeros(3)))
+    term = PeriodicContact(ParticleContact(penalty_scale=1.0),
+                           lambda t: (np.asarray(L, float), np.zeros_like(np.asarray(L, float))))
     term.bind(model)
     state = _State(x)
     term.apply(model, state)
@@ -86,6 +87,29 @@ def test_particle_moved_by_a_period_feels_the_same_forces(bcc_packing):
     assert np.allclose(f1, f0, rtol=0, atol=1e-9 * np.abs(f0).max())
     f2, _ = _forces(model, x0 + np.array([0.37, -0.21, 0.55]), L)
     assert np.allclose(f2, f0, rtol=0, atol=1e-9 * np.abs(f0).max())
+
+
+def test_sheared_cell_particle_moved_by_a_cell_vector_feels_the_same_forces(bcc_packing):
+    """A sheared cell, H = (I + Gamma) 0.95 I with engineering shears (0.04, -0.03, 0.05), the
+    particles' centres moved with it: moving particle 1 by the cell vectors H e_x - H e_z (a
+    whole period, across two faces), or every particle by any vector, gives the same physical
+    configuration, so every node feels the same force to round-off; the folded forces sum to zero."""
+    from mpfem.compaction.periodic import cell_matrix
+
+    model = _model(bcc_packing)
+    H = cell_matrix(0.95 * np.ones(3), [0.04, -0.03, 0.05])
+    centres = np.array([p.centroid for p in bcc_packing.particles])
+    x0 = model.geometry.X + ((H - np.eye(3)) @ centres.T).T[model.topology.node_part]  # the centres at H c
+    f0, term = _forces(model, x0, H)
+    scale = np.abs(f0).max()
+    assert scale > 0 and term.n_active_ghosts > 0
+    assert np.abs(f0.sum(axis=0)).max() < 1e-12 * np.abs(f0).sum()
+    x = x0.copy()
+    x[model.topology.node_part == 1] += H @ np.array([1.0, 0.0, -1.0])
+    f1, _ = _forces(model, x, H)
+    assert np.allclose(f1, f0, rtol=0, atol=1e-9 * scale)
+    f2, _ = _forces(model, x0 + np.array([0.37, -0.21, 0.55]), H)
+    assert np.allclose(f2, f0, rtol=0, atol=1e-9 * scale)
 
 
 def test_one_sphere_touches_its_own_images(sc_packing):
@@ -230,3 +254,32 @@ def test_bcc_cell_isostatic_coordination_and_cubic_symmetry(bcc_packing):
     axial, lateral = s["curve"][-1]["axial_cauchy"], s["curve"][-1]["lateral_cauchy"]
     assert axial > 1.0
     assert abs(axial - lateral) < 0.04 * axial
+
+
+class _EveryImage(PeriodicContact):
+    """The periodic contact placing every ghost copy at every increment and testing the
+    rebuild on the placed copies (the code path before the nearby-images restriction)."""
+
+    def _select(self, x, allowed):
+        super()._select(x, allowed)
+        self.active = np.arange(self.ghost_src.size, dtype=np.int64)
+
+    def _moved(self, x_ref, limit2):
+        from mpfem.contact.search import max_displacement2
+
+        return max_displacement2(self.inner.search.slaves, self._xs.x, x_ref) > limit2
+
+
+def test_nearby_images_give_the_bits_of_every_image(bcc_packing, monkeypatch):
+    """Only the ghosts in an allowed pair are placed and folded (contact.periodic, cost): a bcc
+    closed-die run through several broad-phase rebuilds ends with the same bits as placing all
+    26 copies of each particle at every increment (another code path). The rebuild test's
+    rounding differs between the two (module docstring): equal bits say it decided alike."""
+    spec = CompactionSpec(cell="periodic", path="closed-die", to_strain=0.06, friction=0.2, history_every=100)
+    nearby = CompactionTest(spec, packing=bcc_packing).run()
+    monkeypatch.setattr("mpfem.contact.periodic.PeriodicContact", _EveryImage)
+    every = CompactionTest(spec, packing=bcc_packing).run()
+    builds = nearby.summary["contact.broad_phase_builds"]
+    assert builds == every.summary["contact.broad_phase_builds"] and builds > 2
+    for key in ("Sigma_a", "Sigma_r", "relative_density", "work"):
+        assert np.array_equal(nearby.macro[key], every.macro[key]), key
