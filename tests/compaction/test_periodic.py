@@ -151,11 +151,12 @@ def _curve_difference(runs):
 def test_one_sphere_periodic_and_wall_cells_agree_at_the_shipped_penalty(die_runs):
     """By symmetry (a frictionless sphere and its image, squeezed), the contact plane stays flat
     mid-way: a rigid frictionless wall, so the simple-cubic periodic cell and the one-sphere
-    wall cell carry the same stress. At the shipped penalty scale (1) the penalty compliance of
-    a particle pair (two-pass, both sides' springs) and of a particle on a wall differ: measured
-    3.9 % of the final stress at the worst point; the 2 % of issue 14 holds at scale 10
-    (test_one_sphere_cells_agree_within_2_percent, slow). 5 %: the measured 3.9 % with room."""
-    assert _curve_difference(die_runs) < 0.02  # 1.2 % with walls at the mirror scale (test_periodic_wall_agreement)
+    wall cell carry the same stress. The shipped compaction walls take the mirror scale (twice
+    the contact's: a wall meets a node with the spring the node's mirror image gives it,
+    docs/contact.md "Walls as mirrors"), so the two cells are one discrete problem up to
+    symmetry: measured 1.2 % of the final stress at the worst point (3.9 % before, with walls at
+    the contact's scale). 2 %: issue 14's bound, the measured 1.2 % ringing with room."""
+    assert _curve_difference(die_runs) < 0.02
     for cell in die_runs:
         s = die_runs[cell][1].summary
         assert s["stopped_by"] == "programme completed"
