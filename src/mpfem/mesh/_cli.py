@@ -45,6 +45,9 @@ def register(subparsers) -> None:
     q.add_argument("--box", type=float, nargs=3, default=None, metavar=("LX", "LY", "LZ"), help="fixed box, mm")
     q.add_argument("--cylinder", type=float, nargs=2, default=None, metavar=("D", "H"),
                    help="fill a cylinder (a die) of diameter D and height H, mm, along z, instead of a box")
+    q.add_argument("--periodic", action="store_true",
+                   help="a periodic box (the periodic cell's packing): no walls, no overlaps across the faces "
+                        "either; an error if the granules jam before --density (default 0.55)")
     q.add_argument("--subdivisions", type=int, default=None, help="icosphere level of the surfaces (2: 320 faces)")
     q.add_argument("--workers", type=int, default=None)
     q.add_argument("--lattice", choices=("sc", "bcc", "fcc"), default=None,
@@ -111,6 +114,8 @@ def _packing(args) -> int:
                                      target_density=args.density, box=args.box,
                                      subdivisions=args.subdivisions, psd=args.psd,
                                      cylinder=args.cylinder).items() if v is not None}
+    if args.periodic:
+        options["periodic"] = True
     gen = random_packing(args.n, seed=args.seed, **options)
     packing, meshed = mesh_packing(gen, workers=args.workers)
     if fractions:

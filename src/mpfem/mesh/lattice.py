@@ -70,4 +70,4 @@ def lattice_packing(kind: str, cells: int, radius: float, spacing: float, mesh_s
     L = cells * spacing
     return Packing(np.zeros(3), np.full(3, L), particles,
                    source=f"{kind} lattice, {cells}^3 unit cells of {spacing} mm, spheres of {radius} mm, "
-                          f"mesh size {size} mm (mpfem packing --lattice)")
+                          f"mesh size {size} mm (mpfem packing --lattice)", periodic=True)

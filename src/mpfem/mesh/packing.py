@@ -16,6 +16,16 @@ distance d along u are apart by at least ``d - h_i(u) - h_j(-u)``, since a plane
 separates their convex hulls. Every pair keeps ``d >= h_i(u) + h_j(-u) + particle_gap`` and every
 granule keeps ``wall_gap`` to each wall (both mm). The criterion is conservative for non-convex dents.
 
+Periodic box (``periodic=True``, ``mpfem packing --periodic``): no walls; the box is a cell
+that tiles space, and the pair criterion above runs over every image of granule j at
+c_j + s L (s an integer vector), the images of granule i itself included, so that no two
+granules overlap across a face either. Centres are wrapped into [0, L); a granule whose centre
+lies near a face is kept (and meshed) whole, reaching out of the box (the periodic cell,
+``mpfem.contact.periodic``, places the images itself). Every granule stays smaller than the
+smallest edge less ``PERIODIC_EDGE_MARGIN_EDGES`` surface edges (the cell's limit: a particle
+smaller than the edge less two contact skins). The compression must reach the target density:
+a periodic box has no wall layer, so jamming below it is an ``InputError``.
+
 Relative density = sum of the granules' (polyhedral) volumes / box volume.
 """
 
@@ -68,6 +78,17 @@ ARMIJO = 1e-4
 MIN_LINE_STEP = 1e-12
 #: Random sequential addition: attempts per granule before giving up.
 RSA_ATTEMPTS = 10000
+#: Periodic box: every granule's extent along an axis plus this many mean surface-triangle edges
+#: must fit in the box edge. The periodic cell needs a particle smaller than the edge less two
+#: contact skins; the default skin is 0.3 median surface edge (contact.penalty), two of them
+#: 0.6: one edge leaves room for a larger skin and for the cell's shrinking edges.
+PERIODIC_EDGE_MARGIN_EDGES = 1.0
+#: Default target density of a periodic box, to be reached: 50 granules jam at 0.589 and 0.591
+#: (seeds 0, 1), 8 at 0.561 (seed 1); the wall default (0.62) is a ceiling that walls make them
+#: stop below, here jamming is an error, so the default stays below the jams seen.
+DEFAULT_PERIODIC_DENSITY = 0.55
+#: The 27 integer image shifts {-1, 0, 1}^3 (cells), the zero shift in the middle (index 13).
+IMAGE_SHIFTS = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)], dtype=np.float64)
 
 
 @dataclass
@@ -83,29 +104,51 @@ class GeneratedPacking:
     jammed: bool
     params: dict = field(default_factory=dict)
     cylinder: dict | None = None  # {"diameter", "height" (mm), "axis", "centre" (x, y mm)} of a die packing
+    periodic: bool = False  # the box is a periodic cell (granules may reach out of it)
 
 
-def _candidate_pairs(c, bound, gap):
-    """Index pairs (i < j) whose bounding spheres come within ``gap`` (mm)."""
+def _candidate_pairs(c, bound, gap, cell=None):
+    """Index pairs (i, j) and image shifts (p, 3) mm whose bounding spheres come within ``gap``
+    (mm): granule i and the image c_j + shift of granule j. Without ``cell`` (edge lengths, mm)
+    the shifts are zero and i < j; with it, every image c_j + s L (s in {-1, 0, 1}^3 of the
+    centres wrapped into the cell) once per pair: i < j, or i = j (a granule and its own image)
+    with the first non-zero component of s positive."""
     from scipy.spatial import cKDTree
 
-    pairs = cKDTree(c).query_pairs(2.0 * bound.max() + gap, output_type="ndarray")
-    if len(pairs) == 0:
-        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
-    i, j = pairs[:, 0], pairs[:, 1]
-    near = np.linalg.norm(c[j] - c[i], axis=1) < bound[i] + bound[j] + gap
-    return i[near], j[near]
+    reach = 2.0 * bound.max() + gap
+    if cell is None:
+        pairs = cKDTree(c).query_pairs(reach, output_type="ndarray")
+        if len(pairs) == 0:
+            return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.zeros((0, 3))
+        i, j = pairs[:, 0], pairs[:, 1]
+        shift = np.zeros((len(i), 3))
+    else:
+        n = len(c)
+        cells = np.floor(c / cell)
+        w = c - cells * cell                                 # wrapped into [0, L)
+        ext = (w[None, :, :] + IMAGE_SHIFTS[:, None, :] * cell).reshape(-1, 3)
+        hits = cKDTree(w).sparse_distance_matrix(cKDTree(ext), reach, output_type="ndarray")
+        i, k = hits["i"].astype(np.int64), hits["j"].astype(np.int64)
+        j, s = k % n, IMAGE_SHIFTS[k // n]
+        first = np.take_along_axis(s, np.argmax(s != 0, axis=1)[:, None], axis=1)[:, 0]
+        keep = (i < j) | ((i == j) & (first > 0))
+        i, j, s = i[keep], j[keep], s[keep]
+        shift = (s + cells[i] - cells[j]) * cell             # c_j + shift = w_j + s L + c_i - w_i
+    d = np.linalg.norm(c[j] + shift - c[i], axis=1)
+    near = d < bound[i] + bound[j] + gap
+    return i[near], j[near], shift[near]
 
 
-def _pair_overlaps(c, rel, bound, gap, with_gradient=False):
-    """Overlap o_ij = h_i(u) + h_j(-u) + gap - d (mm) of the near pairs, u = (c_j - c_i) / d.
+def _pair_overlaps(c, rel, bound, gap, with_gradient=False, cell=None):
+    """Overlap o_ij = h_i(u) + h_j(-u) + gap - d (mm) of the near pairs, u = (c_j + shift - c_i) / d
+    (``_candidate_pairs``; ``cell``: the periodic box's edges, mm, or None).
 
     With ``with_gradient`` also returns do/dc_j (= -do/dc_i), (p, 3): with the maximising vertices
     v_i, v_j of the support functions, o = (v_i - v_j) . u + gap - d, so
-    do/dc_j = (I - u u^T)(v_i - v_j) / d - u.
+    do/dc_j = (I - u u^T)(v_i - v_j) / d - u (a granule's own image, i = j: the two cancel).
     """
-    i, j = _candidate_pairs(c, bound, gap)
-    d = c[j] - c[i]
+    i, j, shift = _candidate_pairs(c, bound, gap, cell)
+    d = c[j] + shift - c[i]
     dist = np.maximum(np.linalg.norm(d, axis=1), 1e-300)
     u = d / dist[:, None]
     vi = rel[i, np.einsum("pvk,pk->pv", rel[i], u).argmax(axis=1)] if len(i) else np.empty((0, 3))
@@ -172,18 +215,25 @@ def _lbfgs(fun, x, max_iter, memory=LBFGS_MEMORY):
     return x
 
 
-def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_iter, cylinder=False):
+def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_iter, cylinder=False,
+           periodic=False):
     """Remove overlaps: minimise E = sum max(0, o_ij)^2 over the centres with the walls as bounds
     (``_lbfgs``, walls as penalties), aiming at a slightly larger gap so that the exact check below passes.
     ``cylinder``: the granules also stay inside the cylinder inscribed in the box along z (axis
     through the centre of the x-y face, diameter the x edge): each granule's bounding sphere
-    within wall_gap of the cylinder's wall, a penalty of the same form.
+    within wall_gap of the cylinder's wall, a penalty of the same form. ``periodic``: no walls,
+    the pairs run over the images (``_candidate_pairs``) and the centres come back wrapped into
+    the box.
 
     Returns (centres, success)."""
-    lo = box_min + wall_gap + lo_ext
-    hi = box_max - wall_gap - hi_ext
-    if np.any(lo > hi):
-        return c, False
+    cell = (box_max - box_min) if periodic else None
+    if periodic:
+        lo, hi = np.full(3, -np.inf), np.full(3, np.inf)
+    else:
+        lo = box_min + wall_gap + lo_ext
+        hi = box_max - wall_gap - hi_ext
+        if np.any(lo > hi):
+            return c, False
     axis_xy = 0.5 * (box_min[:2] + box_max[:2])
     reach = 0.5 * (box_max[0] - box_min[0]) - wall_gap - bound  # largest distance of a centre from the axis
     if cylinder and np.any(reach < 0):
@@ -193,15 +243,17 @@ def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_i
 
     def energy(x):
         cc = x.reshape(n, 3)
-        i, j, o, gj = _pair_overlaps(cc, rel, bound, aim, with_gradient=True)
+        i, j, o, gj = _pair_overlaps(cc, rel, bound, aim, with_gradient=True, cell=cell)
         pos = o > 0
         i, j, o, gj = i[pos], j[pos], o[pos], gj[pos]
         g = np.zeros((n, 3))
         np.add.at(g, j, 2.0 * o[:, None] * gj)
         np.add.at(g, i, -2.0 * o[:, None] * gj)
-        below, above = np.minimum(cc - lo, 0.0), np.maximum(cc - hi, 0.0)  # wall violations
-        g += 2.0 * (below + above)
-        e = float(np.sum(o * o) + np.sum(below * below) + np.sum(above * above))
+        e = float(np.sum(o * o))
+        if not periodic:
+            below, above = np.minimum(cc - lo, 0.0), np.maximum(cc - hi, 0.0)  # wall violations
+            g += 2.0 * (below + above)
+            e += float(np.sum(below * below) + np.sum(above * above))
         if cylinder:
             out, radial = _cylinder_violation(cc, axis_xy, reach)
             g[:, :2] += 2.0 * out[:, None] * radial
@@ -210,7 +262,9 @@ def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_i
 
     x = _lbfgs(energy, _inside(np.clip(c, lo, hi), axis_xy, reach, cylinder).ravel(), max_iter)
     c = _inside(np.clip(x.reshape(n, 3), lo, hi), axis_xy, reach, cylinder)
-    _, _, o = _pair_overlaps(c, rel, bound, gap)
+    if periodic:
+        c = box_min + np.mod(c - box_min, cell)
+    _, _, o = _pair_overlaps(c, rel, bound, gap, cell=cell)
     return c, not np.any(o > 0)
 
 
@@ -291,10 +345,10 @@ def _compress(c, start, target, fixed_box, solid, target_density, max_aspect, re
 
 def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: float = DEFAULT_RADIUS_SPREAD,
                    roughness: float = DEFAULT_ROUGHNESS, box=None,
-                   target_density: float = DEFAULT_TARGET_DENSITY, wall_gap: float = DEFAULT_WALL_GAP,
+                   target_density: float | None = None, wall_gap: float = DEFAULT_WALL_GAP,
                    particle_gap: float = DEFAULT_PARTICLE_GAP, subdivisions: int = DEFAULT_SUBDIVISIONS,
                    aspect=(1.0, 1.0, 1.0), max_aspect: float = DEFAULT_MAX_ASPECT,
-                   seed: int = 0, psd: str | None = None, cylinder=None) -> GeneratedPacking:
+                   seed: int = 0, psd: str | None = None, cylinder=None, periodic: bool = False) -> GeneratedPacking:
     """A dense random packing of ``n`` granules (see the module docstring).
 
     ``radius`` mean radius (mm), ``radius_spread`` relative standard deviation, ``roughness``
@@ -306,10 +360,17 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
     ``radius_spread``. ``cylinder`` = (D, H) mm fills a cylinder of diameter D and height H along
     z instead of a box (a die; the box is the cylinder's bounding box D x D x H, and ``cylinder``
     records the diameter, height and axis); the relative density is then over the cylinder's
-    volume pi D^2 H / 4.
+    volume pi D^2 H / 4. ``periodic``: the box is a periodic cell (module docstring; no walls,
+    ``wall_gap`` unused); ``InputError`` if the granules jam before ``target_density`` or are too
+    large for the box. ``target_density`` default: DEFAULT_TARGET_DENSITY (a box in walls, a
+    ceiling), DEFAULT_PERIODIC_DENSITY (a periodic box, reached).
     """
     n = int(n)
+    if target_density is None:
+        target_density = DEFAULT_PERIODIC_DENSITY if periodic else DEFAULT_TARGET_DENSITY
     _check_packing_inputs(n, radius_spread, target_density, wall_gap, particle_gap)
+    if periodic and cylinder is not None:
+        raise InputError("cylinder", "a die (cylinder) has walls; it cannot be periodic", "leave out --periodic")
     if cylinder is not None:
         if box is not None:
             raise InputError("cylinder", "give a box or a cylinder, not both")
@@ -335,6 +396,11 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
     aspect = aspect / np.cbrt(aspect.prod())
     solid = volumes.sum()
     target = _target_box(box, aspect, solid, target_density, n)
+    if periodic:
+        v, f = surfaces0[0]
+        edge = float(np.linalg.norm(v[f[:, [1, 2, 0]]] - v[f], axis=2).mean())
+        min_edge = float((lo_ext + hi_ext).max()) + PERIODIC_EDGE_MARGIN_EDGES * edge  # the cell's limit
+        _check_periodic_box(target, min_edge, n, box is not None, target_density)
     if cylinder is None:
         start = np.maximum(target, aspect * np.cbrt(solid / START_DENSITY))
         start = np.maximum(start, 2.0 * (bound.max() + wall_gap) * (1.0 + START_BOX_MARGIN))
@@ -347,13 +413,19 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
                     2.0 * (bound.max() + wall_gap) * (1.0 + START_BOX_MARGIN) / float(target.min()))
         start = target * scale
     box_min = np.zeros(3)
-    c = _rsa(rng, start, bound, lo_ext, hi_ext, wall_gap, particle_gap, cylinder is not None)
+    c = _rsa(rng, start, bound, lo_ext, hi_ext, wall_gap, particle_gap, cylinder is not None, periodic)
 
     def relax(moved, trial):
+        if periodic and np.any(trial < min_edge):
+            return moved, False
         return _relax(moved, rel, bound, lo_ext, hi_ext, box_min, trial, particle_gap, wall_gap,
-                      MAX_RELAX_ITERATIONS, cylinder is not None)
+                      MAX_RELAX_ITERATIONS, cylinder is not None, periodic)
 
     c, edges, jammed = _compress(c, start, target, box is not None, solid, target_density, max_aspect, relax)
+    if periodic and box is None and jammed:
+        raise InputError("density", f"the {n} granules jam at relative density {solid / edges.prod():.3f} "
+                         f"in a periodic box of {np.round(edges, 3).tolist()} mm, before the requested "
+                         f"{target_density:g}", f"ask for at most {solid / edges.prod():.2f}, or another seed")
     if box is not None and np.any(edges > target * (1 + 1e-12)):
         raise InputError("box" if cylinder is None else "cylinder",
                          f"the {n} granules jam at relative density {solid / edges.prod():.3f} "
@@ -363,7 +435,8 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
     granules = [g.moved(c[k]) for k, g in enumerate(granules)]
     params = dict(n=n, radius=radius, radius_spread=radius_spread, roughness=roughness,
                   target_density=target_density, wall_gap=wall_gap, particle_gap=particle_gap,
-                  subdivisions=subdivisions, seed=seed, **({"psd": psd} if psd is not None else {}))
+                  subdivisions=subdivisions, seed=seed, **({"psd": psd} if psd is not None else {}),
+                  **({"periodic": True} if periodic else {}))
     record = None
     if cylinder is not None:
         params["cylinder"] = [float(v) for v in cylinder]
@@ -371,7 +444,18 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
                   "centre": [float(0.5 * edges[0]), float(0.5 * edges[1])]}
     volume = edges.prod() * (CYLINDER_IN_BOX if cylinder is not None else 1.0)
     return GeneratedPacking(granules, surfaces, box_min, box_min + edges, volumes,
-                            float(solid / volume), jammed, params, record)
+                            float(solid / volume), jammed, params, record, periodic)
+
+
+def _check_periodic_box(target, min_edge, n, fixed, target_density) -> None:
+    """InputError unless the box's smallest edge (mm) holds the largest granule (``min_edge``)."""
+    if target.min() < min_edge:
+        what = "the box" if fixed else f"relative density {target_density:g}"
+        raise InputError("box" if fixed else "density",
+                         f"{what} needs a periodic box of {np.round(target, 3).tolist()} mm for {n} granules, "
+                         f"smaller than the largest granule plus the cell's margin ({min_edge:.3g} mm): it would "
+                         "touch its own image", "use a larger box or more particles" if fixed else
+                         "use more particles or a lower density")
 
 
 def _volume(v, f):
@@ -379,20 +463,30 @@ def _volume(v, f):
     return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
 
 
-def _rsa(rng, edges, bound, lo_ext, hi_ext, wall_gap, gap, cylinder=False):
+def _rsa(rng, edges, bound, lo_ext, hi_ext, wall_gap, gap, cylinder=False, periodic=False):
     """Random sequential addition by bounding spheres (dilute start), largest granule first;
-    ``cylinder``: inside the cylinder inscribed in the box along z."""
+    ``cylinder``: inside the cylinder inscribed in the box along z; ``periodic``: anywhere in
+    the box, the distances to the nearest images (minimum image: the nearest image is apart,
+    so all are)."""
     order = np.argsort(-bound)
     c = np.zeros((len(bound), 3))
     placed = []
     for k in order:
-        lo, hi = wall_gap + lo_ext[k], edges - wall_gap - hi_ext[k]
+        if periodic:
+            lo, hi = np.zeros(3), edges
+        else:
+            lo, hi = wall_gap + lo_ext[k], edges - wall_gap - hi_ext[k]
         for _ in range(RSA_ATTEMPTS):
             x = lo + rng.random(3) * (hi - lo)
             off_axis = math.hypot(x[0] - 0.5 * edges[0], x[1] - 0.5 * edges[1])
             if cylinder and off_axis > 0.5 * edges[0] - wall_gap - bound[k]:
                 continue
-            if all(np.linalg.norm(x - c[m]) >= bound[k] + bound[m] + gap for m in placed):
+            if periodic:
+                d = x - c[placed]
+                d -= edges * np.round(d / edges)
+                if np.all(np.linalg.norm(d, axis=1) >= bound[k] + bound[placed] + gap):
+                    break
+            elif all(np.linalg.norm(x - c[m]) >= bound[k] + bound[m] + gap for m in placed):
                 break
         else:
             raise InputError("n", f"could not place {len(bound)} granules at the start density",
@@ -403,11 +497,13 @@ def _rsa(rng, edges, bound, lo_ext, hi_ext, wall_gap, gap, cylinder=False):
 
 
 def overlaps(packing: GeneratedPacking) -> np.ndarray:
-    """The separating-plane overlaps o_ij (mm, <= -particle_gap when apart) of all near pairs."""
+    """The separating-plane overlaps o_ij (mm, <= -particle_gap when apart) of all near pairs
+    (of a periodic packing: over the images too)."""
     c = np.array([g.center for g in packing.granules])
     rel = np.stack([v - c[k] for k, (v, _) in enumerate(packing.surfaces)])
     bound = np.linalg.norm(rel, axis=2).max(axis=1)
-    return _pair_overlaps(c, rel, bound, 0.0)[2]
+    cell = packing.box_max - packing.box_min if packing.periodic else None
+    return _pair_overlaps(c, rel, bound, 0.0, cell=cell)[2]
 
 
 def mesh_packing(generated: GeneratedPacking, size: float | None = None, *, workers: int | None = None,
@@ -428,7 +524,8 @@ def mesh_packing(generated: GeneratedPacking, size: float | None = None, *, work
     particles = [Particle.from_mesh(k, m.mesh, surface=generated.surfaces[k]) for k, m in enumerate(meshed)]
     if not source:
         source = "mpfem.mesh.packing.random_packing(" + ", ".join(f"{k}={v!r}" for k, v in generated.params.items()) + ")"
-    return Packing(generated.box_min, generated.box_max, particles, None, source, generated.cylinder), meshed
+    return (Packing(generated.box_min, generated.box_max, particles, None, source, generated.cylinder,
+                    generated.periodic), meshed)
 
 
 #: Volume fractions of --material-fraction must sum to 1 within this (round-off of decimals

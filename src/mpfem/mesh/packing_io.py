@@ -11,7 +11,12 @@ A packing is a folder holding one tet mesh per particle and ``packing.json``::
                     "radius": 0.43,                            # equivalent-sphere radius, mm
                     "material": "binder"}, ...],               # optional label (absent: one material)
      "relative_density": 0.45,                                 # sum of volumes / box volume
+     "periodic": true,                                         # optional: the box is a periodic cell
      "source": "..."}                                          # free text: how it was made
+
+A periodic packing (``mpfem packing --periodic``) has no overlaps across the box's faces either;
+its particles are whole, and those whose centre lies near a face reach out of the box (the
+periodic cell, ``mpfem.compaction.periodic``, places their images).
 
 Meshes are loaded lazily (``Particle.mesh``), the first time they are asked for.
 """
@@ -91,6 +96,8 @@ class Packing:
     #: a die packing's cylinder: {"diameter", "height" (mm), "axis" (0-2), "centre" (2 coordinates
     #: of the axis across it, mm)}; the relative density is then over pi D^2 H / 4
     cylinder: dict | None = None
+    #: the box is a periodic cell (``mpfem packing --periodic``): particles may reach out of it
+    periodic: bool = False
 
     def __post_init__(self):
         self.box_min = np.asarray(self.box_min, dtype=np.float64)
@@ -146,6 +153,8 @@ def write_packing(packing: Packing, folder: str | Path, *, surfaces: bool = True
            "particles": entries, "relative_density": float(packing.relative_density), "source": packing.source}
     if packing.cylinder is not None:
         doc["cylinder"] = packing.cylinder
+    if packing.periodic:
+        doc["periodic"] = True
     path = folder / INDEX_NAME
     path.write_text(json.dumps(doc, indent=1) + "\n")
     return path
@@ -213,8 +222,11 @@ def read_packing(path: str | Path, *, eager: bool = False) -> Packing:
     if len(set(ids)) != len(ids):
         raise InputError(field_name, f"{index}: particle ids are not unique")
     rd = doc.get("relative_density")
+    periodic = doc.get("periodic", False)
+    if not isinstance(periodic, bool):
+        raise InputError(field_name, f"{index}: periodic must be true or false, got {periodic!r}")
     return Packing(box_min, box_max, particles, None if rd is None else float(rd), str(doc.get("source", "")),
-                   _cylinder_record(doc.get("cylinder"), index))
+                   _cylinder_record(doc.get("cylinder"), index), periodic)
 
 
 def _material_label(raw, where: str) -> str | None:
