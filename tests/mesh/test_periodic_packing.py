@@ -125,3 +125,57 @@ def test_file_records_the_periodic_cell(tmp_path):
     assert back.periodic and np.allclose(back.box_max, gen.box_max)
     # meshed whole: each tet mesh keeps its granule's volume, wherever it lies
     assert np.allclose([q.volume for q in back.particles], gen.volumes, rtol=1e-9)
+
+
+class TestDefaultPeriodicPacking:
+    """The embedded default periodic packing (data/default_periodic_packing): at least 50 granules
+    (issue 14), flagged periodic, the periodic cell's packing when none is given."""
+
+    @pytest.fixture(scope="class")
+    def default(self):
+        from mpfem.mesh.packing_io import default_periodic_packing_path
+
+        return read_packing(default_periodic_packing_path())
+
+    def test_figures(self, default):
+        assert default.n_particles >= 50 and default.periodic
+        radii = np.array([p.radius for p in default.particles])
+        assert 0.40 <= radii.mean() <= 0.45  # the wall default's MCC granules
+        assert default.relative_density == pytest.approx(default.solid_volume / default.box_volume, rel=1e-9)
+        assert default.relative_density >= 0.55  # DEFAULT_PERIODIC_DENSITY, reached
+
+    def test_periodic_cell_uses_it_by_default(self):
+        from mpfem.compaction.cell import CompactionSpec, CompactionTest
+
+        test = CompactionTest(CompactionSpec(cell="periodic", to_density=0.6))
+        assert test.packing.periodic and test.packing.n_particles >= 50
+        assert not CompactionTest(CompactionSpec(to_density=0.6)).packing.periodic  # walls: the wall default
+
+    def test_shipped_files_are_small(self):
+        from mpfem.mesh.packing_io import default_periodic_packing_path
+
+        assert sum(f.stat().st_size for f in default_periodic_packing_path().iterdir()) < 3 * 1024 ** 2
+
+    @pytest.mark.slow
+    def test_no_two_images_overlap(self, default):
+        """The shipped tet meshes' boundaries, brute force over the 27 shifts (as above)."""
+        from mpfem.mesh.core import boundary_faces
+
+        surfaces = [(m.points, boundary_faces(m.tets)[0]) for m in default.meshes()]
+        L = default.box_max - default.box_min
+        for i, j, shift in _image_pairs(surfaces, L, 0.0):
+            (va, fa), (vb, fb) = surfaces[i], surfaces[j]
+            vb = vb + shift
+            assert len(crossing_pairs(np.vstack([va, vb]), np.vstack([fa, fb + len(va)]))) == 0
+            assert winding_number(va, vb, fb).max() < 0.5 and winding_number(vb, va, fa).max() < 0.5
+
+    @pytest.mark.slow
+    def test_regression_make_default_reproduces_it(self, default):
+        import importlib
+
+        make = importlib.import_module("mpfem.data.default_periodic_packing.make_default")
+        gen = random_packing(**make.PARAMS)
+        # the meshes keep the surface triangles: each tet mesh's volume is its surface's (1e-9:
+        # round-off of 700-1000 tet volumes summed) and the box is the generator's, bit for bit
+        assert np.array_equal(gen.box_max, default.box_max)
+        assert np.allclose([p.volume for p in default.particles], gen.volumes, rtol=1e-9)

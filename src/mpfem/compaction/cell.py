@@ -163,7 +163,7 @@ class CompactionTest:
     def __init__(self, spec: CompactionSpec, out_dir: str | Path | None = None, progress=None, packing=None):
         """``packing``: a ``mpfem.mesh.packing_io.Packing`` to use instead of ``spec.packing``."""
         from mpfem.compaction.path import LoadingPath
-        from mpfem.mesh.packing_io import default_packing_path, read_packing
+        from mpfem.mesh.packing_io import default_packing_path, default_periodic_packing_path, read_packing
 
         self.spec = spec
         self.out_dir = Path(out_dir) if out_dir is not None else None
@@ -171,7 +171,8 @@ class CompactionTest:
         self.steps = spec.programme_steps()
         first = self.steps[0]  # a loading step (programme_steps checks it)
         self.path = _loading_path(first.path, spec.axial_axis)
-        self.packing = packing if packing is not None else read_packing(spec.packing or default_packing_path())
+        default = default_periodic_packing_path() if spec.cell == "periodic" else default_packing_path()
+        self.packing = packing if packing is not None else read_packing(spec.packing or default)
         self.box_min = np.asarray(self.packing.box_min, dtype=np.float64)
         self.box_max = np.asarray(self.packing.box_max, dtype=np.float64)
         self.lengths0 = self.box_max - self.box_min

@@ -15,7 +15,8 @@ from mpfem.mesh.core import TetMesh, boundary_faces, read_mesh, tet_volumes, wri
 
 _LAZY = {
     "read_packing": "packing_io", "write_packing": "packing_io", "Packing": "packing_io",
-    "default_packing_path": "packing_io", "random_packing": "packing", "mesh_packing": "packing",
+    "default_packing_path": "packing_io", "default_periodic_packing_path": "packing_io",
+    "random_packing": "packing", "mesh_packing": "packing",
     "mesh_surface": "meshing", "mesh_surfaces": "meshing", "load_stl": "stl", "volume_to_surfaces": "ct",
 }
 

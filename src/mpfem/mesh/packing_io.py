@@ -257,3 +257,9 @@ def _cylinder_record(raw, index) -> dict | None:
 def default_packing_path() -> Path:
     """Folder of the embedded default packing (27 MCC-like granules, see its README)."""
     return Path(__file__).resolve().parent.parent / "data" / "default_packing"
+
+
+def default_periodic_packing_path() -> Path:
+    """Folder of the embedded default periodic packing (50 MCC-like granules in a periodic box,
+    ``mpfem packing --periodic``, see its README): the periodic cell's packing when none is given."""
+    return Path(__file__).resolve().parent.parent / "data" / "default_periodic_packing"
