@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pytest
 
+from mpfem.errors import InputError
 from mpfem.mesh.packing_io import write_packing
 
 from .test_compaction import cube_cell
@@ -70,3 +71,30 @@ def test_campaign_on_a_dask_cluster_writes_the_equal_work_table_and_skips_finish
     assert [r["status"] for r in report["paths"]] == ["skipped", "skipped"]
     for name in ("closed_die", "iso"):
         assert json.loads((out / name / "summary.json").read_text())["status"] == "completed"
+
+
+@pytest.mark.slow
+def test_campaign_path_continues_from_its_checkpoint(cube_packing, tmp_path):
+    """An interrupted campaign path (its checkpoint left, no summary) continues from the
+    checkpoint when the campaign runs again, and ends in the same state, bit for bit, as the
+    uninterrupted run (the solver's checkpoint/resume is exact, tests/solver)."""
+    from mpfem.compaction.campaign import resumable, run_path
+    from mpfem.compaction.cell import CompactionSpec
+    from mpfem.io.checkpoint import CHECKPOINT_FILE
+
+    spec = CompactionSpec(packing=str(cube_packing), path="closed-die", to_strain=0.05, duration=2e-5,
+                          checkpoint_every=50)
+    folder = tmp_path / "closed_die"
+    whole = run_path(spec.to_json(), str(folder))
+    assert resumable(folder)  # the last checkpoint stays beside the finished run
+    for name in ("summary.json", "compact.h5"):
+        (folder / name).unlink()
+    again = run_path(spec.to_json(), str(folder))
+    assert again["steps"] == whole["steps"] and (folder / CHECKPOINT_FILE).is_file()
+    assert again["axial_stress_final"] == whole["axial_stress_final"]
+    assert again["relative_density_final"] == whole["relative_density_final"]
+    # the rerun did start from the checkpoint: one of another specification is refused
+    (folder / "summary.json").unlink()
+    with pytest.raises(InputError, match="another run"):
+        run_path(CompactionSpec(packing=str(cube_packing), path="closed-die", to_strain=0.06, duration=2e-5,
+                                checkpoint_every=50).to_json(), str(folder))

@@ -73,6 +73,9 @@ def register(subparsers) -> None:
     c.add_argument("--scheduler", help="dask.distributed scheduler address (default: local processes)")
     c.add_argument("--levels", help="comma list of complementary-work levels, MJ/m^3")
     c.add_argument("--out", default=f"{DEFAULT_OUT}/campaign", help="output folder")
+    c.add_argument("--checkpoint-every", type=int, default=0,
+                   help="checkpoint each path every N steps (default 0: none); run the same command again "
+                        "to continue the interrupted paths")
     c.set_defaults(func=_campaign)
     register_hardening(subparsers)
 

@@ -3,7 +3,9 @@ states at equal complementary work per unit volume (the input of the Cocks–Sin
 
 Runs go to local processes (``concurrent.futures``) or, given a scheduler address, to a
 dask.distributed cluster; both are driven through the same submit/result interface. A path
-whose folder already holds a completed ``summary.json`` is not run again.
+whose folder already holds a completed ``summary.json`` is not run again; one whose folder holds
+a checkpoint (``--checkpoint-every``: an interrupted campaign run again with the same options)
+continues from it.
 """
 
 from __future__ import annotations
@@ -27,14 +29,23 @@ def slug(path_name: str) -> str:
 
 
 def run_path(spec_json: str, out_dir: str) -> dict:
-    """Run one path (in a worker process); return the figures the campaign report lists."""
+    """Run one path (in a worker process), from its checkpoint where ``resumable``; return the
+    figures the campaign report lists."""
     from mpfem.compaction.cell import CompactionSpec, CompactionTest
 
     spec = CompactionSpec.from_json(spec_json)
-    result = CompactionTest(spec, out_dir=out_dir).run()
+    result = CompactionTest(spec, out_dir=out_dir).run(resume=resumable(Path(out_dir)))
     s = result.summary
     return {k: s[k] for k in ("path", "status", "relative_density_final", "axial_stress_final", "wall_s",
                               "energy_balance_error", "max_ke_ie_ratio", "steps")}
+
+
+def resumable(folder: Path) -> bool:
+    """The folder holds a checkpoint (of an interrupted run; resuming it checks that it was
+    written by the same specification, ``InputError`` otherwise)."""
+    from mpfem.io.checkpoint import CHECKPOINT_FILE
+
+    return (folder / CHECKPOINT_FILE).is_file()
 
 
 def completed(folder: Path) -> dict | None:
