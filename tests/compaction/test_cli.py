@@ -87,8 +87,20 @@ def test_campaign_path_continues_from_its_checkpoint(cube_packing, tmp_path):
     folder = tmp_path / "closed_die"
     whole = run_path(spec.to_json(), str(folder))
     assert resumable(folder)  # the last checkpoint stays beside the finished run
+    from mpfem.compaction.campaign import checkpoint_measures, write_table
+    from mpfem.io.history import read_history
+
+    full = read_history(folder / "compact.h5")[0]["macro"]
     for name in ("summary.json", "compact.h5"):
         (folder / name).unlink()
+    # --partial: the checkpoint's measures are the first rows of the finished run's, bit for bit
+    part = checkpoint_measures(folder)
+    k = part["relative_density"].size
+    assert 1 < k < full["relative_density"].size
+    for key in ("relative_density", "complementary_work", "T_e", "T_h"):
+        assert np.array_equal(part[key], np.asarray(full[key])[:k]), key
+    table, report = write_table(tmp_path, ["Closed die"], [0.01], partial=True)
+    assert report[0]["status"] == "checkpoint" and table.is_file()
     again = run_path(spec.to_json(), str(folder))
     assert again["steps"] == whole["steps"] and (folder / CHECKPOINT_FILE).is_file()
     assert again["axial_stress_final"] == whole["axial_stress_final"]

@@ -29,7 +29,8 @@ def _mass_scaling(text: str | None):
 def _add_common(p) -> None:
     p.add_argument("--config", metavar="FILE.toml", help="compaction file (docs/compaction.md); options given "
                                                           "on the command line override it")
-    p.add_argument("--packing", help="packing folder or packing.json (default: the embedded default packing)")
+    p.add_argument("--packing", help="packing folder or packing.json (default: the embedded default packing; "
+                                     "--cell periodic: the embedded default periodic packing)")
     p.add_argument("--cell", choices=CELL_KINDS, help="the packing in six rigid walls (default), a periodic cell, "
                                                       "or a die (a packing from `mpfem packing --cylinder`): "
                                                       "[cell] kind")
@@ -76,6 +77,9 @@ def register(subparsers) -> None:
     c.add_argument("--checkpoint-every", type=int, default=0,
                    help="checkpoint each path every N steps (default 0: none); run the same command again "
                         "to continue the interrupted paths")
+    c.add_argument("--partial", action="store_true",
+                   help="run nothing: write the table from the finished paths and the last checkpoints of "
+                        "the others")
     c.set_defaults(func=_campaign)
     register_hardening(subparsers)
 

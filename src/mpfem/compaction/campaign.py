@@ -80,6 +80,10 @@ def run_campaign(args, spec_from_args) -> dict:
 
     names = list(THESIS_PATHS) if args.paths == "all" else [LoadingPath.parse(p).name for p in args.paths.split(",")]
     out = Path(args.out)
+    levels = [float(v) for v in args.levels.split(",")] if getattr(args, "levels", None) else THESIS_LEVELS
+    if getattr(args, "partial", False):
+        table, rows = write_table(out, names, levels, partial=True)
+        return {"paths": rows, "table": str(table)}
     out.mkdir(parents=True, exist_ok=True)
     jobs, rows = {}, []
     pool = None
@@ -100,22 +104,63 @@ def run_campaign(args, spec_from_args) -> dict:
     finally:
         if pool is not None:
             (pool.close if hasattr(pool, "close") and args.scheduler else pool.shutdown)()
-    levels = [float(v) for v in args.levels.split(",")] if getattr(args, "levels", None) else THESIS_LEVELS
     table = write_table(out, names, levels)
     return {"paths": rows, "table": str(table)}
 
 
-def write_table(out: Path, names, levels) -> Path:
-    """Read every path's macroscopic history and write ``cwd_table.csv`` (thesis layout)."""
+def write_table(out: Path, names, levels, partial: bool = False):
+    """Read every path's macroscopic history and write ``cwd_table.csv`` (thesis layout); returns
+    its path. ``partial``: also the paths still running or interrupted, from their last
+    checkpoint (paths with neither are left out), and returns (path, one row per path:
+    ``path``, ``status`` "completed" | "checkpoint", ``relative_density_final``)."""
     from mpfem.compaction.cell import CompactionSpec
     from mpfem.io.history import read_history
     from mpfem.post import equal_work_table, write_equal_work_table
 
-    paths, density = {}, None
+    paths, density, report = {}, None, []
     for name in names:
         folder = out / slug(name)
-        history, _ = read_history(folder / "compact.h5")
-        paths[name] = {k: np.asarray(v) for k, v in history["macro"].items()}
+        if (folder / "compact.h5").is_file() and (not partial or completed(folder) is not None):
+            history, _ = read_history(folder / "compact.h5")
+            paths[name] = {k: np.asarray(v) for k, v in history["macro"].items()}
+            status = "completed"
+        elif partial and resumable(folder):
+            paths[name] = checkpoint_measures(folder)
+            status = "checkpoint"
+        elif partial:
+            continue
+        else:
+            raise InputError("campaign", f"{folder} holds no finished run", "run the campaign (again)")
         density = CompactionSpec.from_json((folder / "compaction.json").read_text()).density
+        report.append({"path": name, "status": status,
+                       "relative_density_final": float(paths[name]["relative_density"][-1])})
+    if not paths:
+        raise InputError("--partial", f"no path under {out} has a finished run or a checkpoint",
+                         "run the campaign with --checkpoint-every N first")
     rows = equal_work_table(paths, levels, solid_density=density)
-    return write_equal_work_table(out / "cwd_table.csv", rows)
+    table = write_equal_work_table(out / "cwd_table.csv", rows)
+    return (table, report) if partial else table
+
+
+def checkpoint_measures(folder: Path) -> dict:
+    """``mpfem.post.box_measures`` of the history an interrupted path had written into its
+    checkpoint (the cell's edge lengths and forces per axis, as a finished run computes them)."""
+    from mpfem.compaction.cell import AXES, CompactionSpec, CompactionTest, macro_inputs
+    from mpfem.io.checkpoint import read_checkpoint
+    from mpfem.post import box_measures
+
+    saved, _, _ = read_checkpoint(folder)
+    records = saved["history"]["records"]
+    spec = CompactionSpec.from_json((folder / "compaction.json").read_text())
+    test = CompactionTest(spec)
+    if spec.cell == "periodic":
+        from mpfem.compaction.periodic import macro_inputs as periodic_inputs
+
+        lengths, forces = periodic_inputs(records["cell"])
+    elif spec.cell == "walls":
+        lengths, forces = macro_inputs({f"{a}{k}": records[f"{a}{k}"] for a in AXES for k in "01"})
+    else:
+        raise InputError("--partial", f"{folder}: a {spec.cell} cell's checkpoint is not read here",
+                         "let the run finish")
+    return box_measures(lengths, forces, test.solid_volume, axial_axis=spec.axial_axis,
+                        initial_lengths=test.lengths0)
