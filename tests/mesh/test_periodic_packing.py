@@ -26,21 +26,20 @@ def packing():
 
 def _image_pairs(surfaces, L, reach):
     """(i, j, shift (3,) mm) for every granule i and image j + shift of granule j (shift = s L,
-    s in {-1, 0, 1}^3; i = j with s != 0: its own image) whose bounding boxes come within
-    ``reach`` (mm), each unordered pair once."""
+    s in {-1, 0, 1}^3; i = j with s != 0: its own image) whose bounding spheres (about the mean
+    vertex, through the farthest vertex) come within ``reach`` (mm), each unordered pair once:
+    the others are apart by the spheres alone."""
+    centre = [v.mean(axis=0) for v, _ in surfaces]
+    radius = [float(np.linalg.norm(v - c, axis=1).max()) for (v, _), c in zip(surfaces, centre)]
     out = []
     for s in itertools.product((-1, 0, 1), repeat=3):
         shift = np.asarray(s, dtype=float) * L
-        for i, (va, _) in enumerate(surfaces):
-            for j, (vb, _) in enumerate(surfaces):
-                if (j < i) or (i == j and not any(s)):
-                    continue
-                if i == j and next(x for x in s if x) < 0:
-                    continue  # own image: s and -s are the same contact
-                lo, hi = vb.min(axis=0) + shift, vb.max(axis=0) + shift
-                if np.any(va.min(axis=0) > hi + reach) or np.any(lo > va.max(axis=0) + reach):
-                    continue
-                out.append((i, j, shift))
+        for i in range(len(surfaces)):
+            for j in range(i, len(surfaces)):
+                if i == j and (not any(s) or next(x for x in s if x) < 0):
+                    continue  # itself, or its own image already met as -s
+                if np.linalg.norm(centre[j] + shift - centre[i]) <= radius[i] + radius[j] + reach:
+                    out.append((i, j, shift))
     return out
 
 
