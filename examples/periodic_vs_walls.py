@@ -1,9 +1,10 @@
 """Equal-work contours of the wall cell and the periodic cell side by side (issue 14).
 
-Reads two campaigns' ``cwd_table.csv`` and their paths' histories (``mpfem campaign``, the same granules packed between walls
-and in a periodic box), prints per level the states of every path (T_kh, T_ke, MPa) and the free
-Cocks-Sinka ellipse of each cell (``mpfem.fit.fit_cocks_sinka_levels``: semi-axes A along T_h,
-B along T_e, centre C, MPa), and draws the contours on the same axes::
+Reads two campaigns' ``cwd_table.csv`` and their paths' histories (``mpfem campaign``, the same
+granules packed between walls and in a periodic box), prints per level the states of every path
+(T_kh, T_ke, MPa) and the free Cocks-Sinka ellipse of each cell (``fit_cocks_sinka_levels``:
+semi-axes A along T_h, B along T_e, centre C, MPa), and each path's Cauchy stresses at equal
+relative density, and draws both, walls left, periodic right::
 
     python examples/periodic_vs_walls.py WALLS_CAMPAIGN PERIODIC_CAMPAIGN [--out docs/img/periodic_vs_walls.png]
 """
@@ -86,7 +87,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("docs/img/periodic_vs_walls.png"))
     args = ap.parse_args(argv)
     cells = {"walls": _levels(args.walls), "periodic": _levels(args.periodic)}
-    fits = {cell: _ellipses(folder, cells[cell]) for cell, folder in (("walls", args.walls), ("periodic", args.periodic))}
+    folders = {"walls": args.walls, "periodic": args.periodic}
+    fits = {cell: _ellipses(folder, cells[cell]) for cell, folder in folders.items()}
     common = sorted(lv for lv in cells["walls"] if lv in cells["periodic"]
                     and min(len(cells["walls"][lv]), len(cells["periodic"][lv])) >= MIN_PATHS_PER_LEVEL)
     print("level MJ/m3 | cell     | path        T_kh   T_ke  (MPa) | density kg/m3")
