@@ -17,12 +17,6 @@ KNOWN_GAPS = {
                          "at every step (0.5 % when sampled every 5th, as the case did before); dt_safety 0.3 "
                          "gives 0.13 % (high_speed_impact_dt03): the impact needs a smaller increment than the "
                          "stable limit for a 1 % energy balance",
-    "stiffness_contrast_200": "at the default dt_safety 0.9 the steel block's top corner nodes chatter against the "
-                              "top wall, and round-off decides how much energy the chatter makes: 1e-9 mm/s "
-                              "perturbations of the initial velocities give 2e-4 to 9e-2 (a third above 1 %; the "
-                              "run as numbered by the mesh 1e-4, renumbered 2.3e-2); below dt_safety 0.8 no copy "
-                              "chatters (stiffness_contrast_200_dt06: all within 1e-5): the wall's penalty needs "
-                              "a smaller increment than the stable limit on a stiff part's corners",
 }
 
 
