@@ -33,8 +33,10 @@ SAME_PHYSICS_RTOL = 1e-12
 #: measured): the walls went to the mirror scale 2 and count only the springs within reach
 #: (h-sphere: 3.381265092144803, +6.9 %), renumbering became the default (the sums' order
 #: changes: round-off, one increment less), and the default hardening table became the
-#: identified one (commit 9b8a824: 2.004588232815528 with the other two changes undone).
-SINGLE_MATERIAL_SIGMA_A = 2.061469531419171
+#: identified one (commit 9b8a824: 2.004588232815528 with the other two changes undone; with
+#: all three, 2.061469531419171), then the re-identified one (after the mirror walls; measured on
+#: the merged defaults, the final Sigma_a of this 2x2x1 run: 2.040681117915806, density unchanged).
+SINGLE_MATERIAL_SIGMA_A = 2.040681117915806
 SINGLE_MATERIAL_DENSITY = 0.5170159194434132
 
 

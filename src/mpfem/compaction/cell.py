@@ -32,16 +32,20 @@ THESIS_PARTICLE = {"E": 1300.0, "nu": 0.35, "density": 1.48e-9}
 #: Hardening law of the particle, (equivalent plastic strain, yield stress MPa). The thesis
 #: (Fig. 6-1) chose its law by hand to match its die curve and does not tabulate it; this table
 #: was identified by ``mpfem calibrate hardening --thesis --density-range 0.68,0.97`` (5 rows,
-#: default packing and defaults, 2 workers: 30 runs, 2083 s on 2 loaded cores) on the thesis's
-#: own MPFEM closed-die curve (Appendix, 9 rows, relative density 0.686 -> 0.964): rms misfit
-#: 0.45 %, max 0.94 %, status converged (docs/fit.md). Valid to eps_p ~ 0.46 (95 % of the
+#: default packing and defaults, 2 workers) on the thesis's own MPFEM closed-die curve (Appendix,
+#: 9 rows, relative density 0.686 -> 0.964), and re-identified after the walls became mirrors
+#: (scale 2, springs within reach) and renumbering the default: the first identification's table
+#: then missed the curve by rms 2.97 %, max 4.26 %. The re-identification, warm-started from that
+#: table (``--config`` with it as [material] hardening): 8 runs, 714 s on 2 loaded cores, rms
+#: misfit 0.46 %, max 0.76 %, status converged (docs/fit.md). Valid to eps_p ~ 0.49 (95 % of the
 #: material reaches less by 0.969), constant beyond. The first three rows are weakly determined
-#: by that curve (5 % on sigma_0, sigma_1 or sigma_2 alone moved the rms misfit by 0.1-0.3
-#: points, on sigma_3 by 1.3), so its 18.9 MPa initial yield is no measurement of the
+#: by that curve (in the re-identification's Jacobian, 5 % on sigma_0, sigma_1 or sigma_2 alone
+#: moved the rms misfit by 0.0-0.06 points, on sigma_3 or sigma_4 by 1.0), so its 18.4 MPa
+#: initial yield is no measurement of the
 #: single-particle yield (thesis ch. 3: 45 MPa).
 #: It replaces an invented table (``hardening.INITIAL_SHAPE``, rms misfit 20.9 % on the curve).
-THESIS_PARTICLE_HARDENING = ((0.0, 18.9326), (0.0288999, 21.785), (0.1156, 22.7812), (0.260099, 72.5578),
-                             (0.462398, 223.831))
+THESIS_PARTICLE_HARDENING = ((0.0, 18.4156), (0.0292388, 21.1997), (0.116955, 22.6172), (0.263149, 71.9362),
+                             (0.46782, 203.92))
 #: Default quasi-static control: mass scaling to this increment (s), with the loading time per
 #: unit of |ln(V/V0)| DEFAULT_TIME_PER_VOLUME_STRAIN (compaction.programme). Chosen on the
 #: default packing so that ALLKE/ALLIE stays below 5 % (see docs/compaction.md for the study).
