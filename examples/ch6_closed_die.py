@@ -6,12 +6,14 @@ the particles being the thesis's Table 6-2 MCC (E = 1300 MPa, nu = 0.35, rho = 1
 with the default hardening law ``THESIS_PARTICLE_HARDENING``, identified on the thesis's own
 closed-die curve with this packing (the thesis's Fig. 6-1 is not tabulated):
 
-    mpfem calibrate hardening --thesis --density-range 0.68,0.97 --json --out mpfem-out/ident27
+    mpfem calibrate hardening --thesis --density-range 0.68,0.97 --config warm.toml --json --out mpfem-out/ident27
 
-(30 runs, 2083 s on 2 loaded cores, rms misfit 0.45 %, max 0.94 %; docs/fit.md), Coulomb
-friction 0.2 between particles (Table 6-2), mass scaling to 2e-7 s. Full mode does not repeat
-the identification: it runs the identified law (the default) and the invented table it started
-from (``hardening.INITIAL_SHAPE``) to 0.97 and prints both against the thesis curve, with the
+(re-identified after the walls became mirrors, warm-started from the first identification's
+table, ``warm.toml``'s [material] hardening: 8 runs, 714 s on 2 loaded cores, rms misfit
+0.46 %, max 0.76 %; docs/fit.md), Coulomb friction 0.2 between particles (Table 6-2), mass
+scaling to 2e-7 s. Full mode does not repeat the identification: it runs the identified law
+(the default) and the invented table the first identification started from
+(``hardening.INITIAL_SHAPE``) to 0.97 and prints both against the thesis curve, with the
 misfit the identification minimised.
 
 Outputs (``mpfem-out/ch6_closed_die/``): the stress–density curve (``stress_density_ch6.png``,
