@@ -27,8 +27,9 @@ Checks: the target relative density is reached (0.97, quick 0.55); energy balanc
 no inverted element (minimum quality > 0); the axial stress rises with density; lateral stress
 below axial; field files written; full mode also quasi-static (ALLKE/ALLIE < 5 % over the
 second half); full mode also the thesis curve (max misfit of the default law <= 5 %, the
-identification's acceptance). Measured on two busy cores (load 15-30): quick 21 s (4 148
-steps), full 159 s (18 278 steps) plus 166 s for the invented-law run.
+identification's acceptance). Measured with the re-identified default on two shared cores
+(load 5-7): quick 11 s (3 457 steps), full 101 s (15 282 steps) plus 106 s for the
+invented-law run.
 """
 
 from __future__ import annotations
