@@ -1,4 +1,5 @@
-"""``mpfem bench [--quick] [--json] [--size S] [--only SECTION ...] [--out DIR]`` and
+"""``mpfem bench [--quick] [--json] [--size S] [--only SECTION ...] [--out DIR]``,
+``mpfem bench --scale [--sizes 27,216,1000] [--threads N] [--partial N=STEPS,...] [--json]`` and
 ``mpfem export inp SCENE.toml OUT.inp [--walls boundary|rigid] [--dt S]``."""
 
 from __future__ import annotations
@@ -15,6 +16,13 @@ def register(subparsers) -> None:
     p.add_argument("--size", type=float, default=1.0, help="scale of every problem size (default 1)")
     p.add_argument("--only", nargs="+", metavar="SECTION", help="run only these sections")
     p.add_argument("--out", help="folder for the per-section JSON files (default benchmarks/results)")
+    p.add_argument("--scale", action="store_true",
+                   help="instead of the suite: closed die to 0.85 on packings of 27, 216 and 1,000 particles "
+                        "(mpfem.perf.scale; generated once and cached)")
+    p.add_argument("--sizes", help="--scale: particle counts, comma-separated (default 27,216,1000)")
+    p.add_argument("--threads", type=int, default=1, help="--scale: numba threads (default 1)")
+    p.add_argument("--partial", metavar="N=STEPS,...",
+                   help="--scale: run these sizes for STEPS steps only and extrapolate the full run")
     p.set_defaults(func=_bench)
 
     e = subparsers.add_parser("export", help="export a scene to another solver's input format",
@@ -31,6 +39,9 @@ def register(subparsers) -> None:
 
 def _bench(args) -> int:
     from mpfem.errors import InputError
+
+    if args.scale:
+        return _bench_scale(args)
     from mpfem.perf.suite import SECTIONS, run_suite
 
     sections = tuple(args.only) if args.only else SECTIONS
@@ -55,6 +66,30 @@ def _bench(args) -> int:
             print(line)
         for k, v in summary["notes"].items():
             print(f"  note {k}: {v}")
+    return 0
+
+
+def _bench_scale(args) -> int:
+    from mpfem.errors import InputError
+    from mpfem.perf.scale import SIZES, format_table, parse_sizes, run_scale
+
+    sizes = parse_sizes(args.sizes) if args.sizes else SIZES
+    if args.threads < 1:
+        raise InputError("bench.threads", f"must be at least 1, got {args.threads}")
+    partial = {}
+    for item in (args.partial or "").split(","):
+        if not item.strip():
+            continue
+        n, sep, steps = item.partition("=")
+        if not sep or not n.strip().isdigit() or not steps.strip().isdigit() or int(steps) < 1:
+            raise InputError("bench.partial", f"expected N=STEPS like 1000=300, got {item!r}")
+        partial[int(n)] = int(steps)
+
+    def progress(msg):
+        print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
+
+    out = run_scale(sizes, threads=args.threads, partial=partial, progress=progress)
+    print(json.dumps(out, default=float) if args.json else format_table(out))
     return 0
 
 
