@@ -136,34 +136,48 @@ def grid_candidates(slaves, slave_part, x, boxes, tri_part, allowed, cell_ptr, c
     return count, cand
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def group_by_part(cand_ptr, cand_tri, tri_part):
-    """Group each slave's candidates by part (serial, deterministic).
+    """Group each slave's candidates by part: a stable sort by part within each slave's
+    candidates (parts in increasing order, the candidates' order kept within a part), in place
+    of a copy, slave-parallel (each slave writes its own range: the same layout on any thread
+    count), no allocation per slave.
 
     Returns (slot_ptr (s + 1,), slot_part (n,), slot_cand_ptr (n + 1,), cand_grouped (nnz,)).
     """
     s = cand_ptr.shape[0] - 1
+    grouped = cand_tri.copy()
+    count = np.zeros(s + 1, dtype=np.int64)
+    for i in prange(s):
+        lo = cand_ptr[i]
+        hi = cand_ptr[i + 1]
+        for q in range(lo + 1, hi):  # insertion sort (stable): a slave has a few candidates
+            t = grouped[q]
+            p = tri_part[t]
+            r = q - 1
+            while r >= lo and tri_part[grouped[r]] > p:
+                grouped[r + 1] = grouped[r]
+                r -= 1
+            grouped[r + 1] = t
+        n = 0
+        for q in range(lo, hi):
+            if q == lo or tri_part[grouped[q]] != tri_part[grouped[q - 1]]:
+                n += 1
+        count[i + 1] = n
     slot_ptr = np.zeros(s + 1, dtype=np.int64)
     for i in range(s):
-        parts = np.unique(tri_part[cand_tri[cand_ptr[i]:cand_ptr[i + 1]]])
-        slot_ptr[i + 1] = slot_ptr[i] + parts.shape[0]
+        slot_ptr[i + 1] = slot_ptr[i] + count[i + 1]
     n = slot_ptr[s]
     slot_part = np.empty(n, dtype=np.int64)
     slot_cand_ptr = np.zeros(n + 1, dtype=np.int64)
-    grouped = np.empty(cand_tri.shape[0], dtype=np.int64)
-    w = 0
-    for i in range(s):
-        lo = cand_ptr[i]
+    for i in prange(s):
+        j = slot_ptr[i]
         hi = cand_ptr[i + 1]
-        parts = np.unique(tri_part[cand_tri[lo:hi]])
-        for m in range(parts.shape[0]):
-            j = slot_ptr[i] + m
-            slot_part[j] = parts[m]
-            for q in range(lo, hi):
-                if tri_part[cand_tri[q]] == parts[m]:
-                    grouped[w] = cand_tri[q]
-                    w += 1
-            slot_cand_ptr[j + 1] = w
+        for q in range(cand_ptr[i], hi):
+            if q + 1 == hi or tri_part[grouped[q + 1]] != tri_part[grouped[q]]:
+                slot_part[j] = tri_part[grouped[q]]
+                slot_cand_ptr[j + 1] = q + 1
+                j += 1
     return slot_ptr, slot_part, slot_cand_ptr, grouped
 
 

@@ -653,3 +653,30 @@ def serial_dot(a, b):
         for j in range(3):
             s += a[i, j] * b[i, j]
     return s
+
+
+@nb.njit(cache=True)
+def add_springs(k_row, nodes, k):
+    """k_row[nodes[i]] += k[i] in index order (what np.add.at does, without its overhead)."""
+    for i in range(nodes.shape[0]):
+        k_row[nodes[i]] += k[i]
+
+
+@nb.njit(cache=True)
+def spring_increment(k_row, dt_node, mass, margin_nodes, dt_safety):
+    """Smallest dt_a = 2 / sqrt((2 / dt_node_a)^2 + k_row_a / m_a) over the nodes with springs
+    (k_row_a != 0), and inf if none; nodes with margin_nodes[a] == 0 (margin_nodes of size n,
+    else empty: every node keeps the margin) have dt_a / dt_safety instead (the solver's
+    ``penalty_increment``, same arithmetic per node, the minimum does not depend on the order)."""
+    best = np.inf
+    flags = margin_nodes.shape[0] > 0
+    for a in range(k_row.shape[0]):
+        if k_row[a] == 0.0:
+            continue
+        w = 2.0 / dt_node[a]
+        d = 2.0 / math.sqrt(w * w + k_row[a] / mass[a])
+        if flags and margin_nodes[a] == 0:
+            d = d / dt_safety
+        if d < best:
+            best = d
+    return best

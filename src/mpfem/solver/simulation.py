@@ -504,23 +504,25 @@ def penalty_increment(model: Model, terms, cache: dict | None = None, dt_safety:
         static = _static_springs(model, terms)
         if cache is not None:
             cache["static"] = static
-    k_row, bounds, dt_node = static
-    k_row = k_row.copy()
+    k_static, bounds, dt_node = static
+    k_row = cache.setdefault("k_row", np.empty_like(k_static)) if cache is not None else np.empty_like(k_static)
+    k_row[:] = k_static
     for term in terms:
         if hasattr(term, "springs_changed") and hasattr(term, "penalty_springs"):
             nodes, k = term.penalty_springs(model)
-            np.add.at(k_row, nodes, k)
-    nodes = np.flatnonzero(k_row)
-    if nodes.size == 0:
-        return min(bounds)
-    omega2 = (2.0 / dt_node[nodes]) ** 2 + k_row[nodes] / model.masses.mass[nodes]
-    dt_nodes = 2.0 / np.sqrt(omega2)
+            solver_kernels.add_springs(k_row, np.ascontiguousarray(nodes, dtype=np.int64),
+                                       np.ascontiguousarray(k, dtype=np.float64))
     geometric = _geometric_spring_nodes(model, terms, cache)
-    if geometric is not None:
-        # nodes whose springs are all mass-based (``stiffness_margin``): bound dt omega <= 2 itself,
-        # the solver's dt_safety margin spent on them (divided out here, multiplied back by the solver)
-        dt_nodes = np.where(geometric[nodes], dt_nodes, dt_nodes / dt_safety)
-    return min(bounds + [float(dt_nodes.min())])
+    # nodes whose springs are all mass-based (``stiffness_margin``, geometric False): bound dt omega
+    # <= 2 itself, the solver's dt_safety margin spent on them (divided out in the kernel,
+    # multiplied back by the solver)
+    margin = geometric if geometric is not None else _NO_FLAGS
+    return min(bounds + [float(solver_kernels.spring_increment(k_row, dt_node, model.masses.mass, margin,
+                                                               float(dt_safety)))])
+
+
+#: ``spring_increment``'s margin flags when every node keeps the dt_safety margin (no mass-based springs).
+_NO_FLAGS = np.zeros(0, dtype=bool)
 
 
 def _geometric_spring_nodes(model: Model, terms, cache: dict | None) -> np.ndarray | None:
