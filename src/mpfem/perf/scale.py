@@ -12,26 +12,31 @@ as ``mpfem compact`` builds it (``CompactionTest``, the shipped defaults), with 
 ``apply`` and the element forces wrapped in a timer. Figures per run:
 
 - ``wall_s``: the solver loop (summary ``wall_s``, set-up and model build excluded);
-  ``total_s`` adds the model build (the whole command minus the imports and the packing);
-- ``ns_per_element_step``: ``wall_s`` / (steps x tets), the all-in cost; ``element_ns_per_element_step``
-  the element forces alone (``InternalForce.apply``) in the same run, and ``all_in_over_element``
-  their ratio (the issue's target: at most 1.5);
-- ``contact_share``, ``walls_share``, ``other_share``: particle contact, the walls and the
-  rest (increment, kick-drift, history, programme) as fractions of ``wall_s``;
-- ``contact_ns_per_surface_node_step``: the particle-contact time per contact (surface) node
-  and step, which is flat when contact scales linearly with the surface;
+  ``total_s`` adds the model build; ``cpu_s`` the process CPU time of the loop between the first
+  and the last history row (on one thread the figure a loaded machine does not inflate much);
+- ``ns_per_element_step`` (wall) and ``cpu_ns_per_element_step``: the all-in cost, time over
+  steps x tets; ``cpu_element_ns_per_element_step`` the element forces alone
+  (``InternalForce.apply``) in the same run, and ``cpu_all_in_over_element`` (``all_in_over_element``
+  on the wall clock) their ratio: the issue's target is at most 1.5;
+- ``cpu_contact_share``, ``cpu_walls_share`` (and the wall-clock ``contact_share``,
+  ``walls_share``): particle contact and the walls as fractions of the loop;
+- ``contact_ns_per_surface_node_step``: the particle-contact CPU time per contact (surface)
+  node and step, flat when contact scales linearly with the surface; ``pair_slots_final`` and
+  ``candidates_final`` the broad phase's (slave node, other part) slots and candidate facets at
+  the end;
 - ``bytes_per_element``: peak RSS over tets;
 - ``ke_ie``: the summary's ``max_ke_ie_ratio`` (largest ALLKE/ALLIE over the second half).
 
 With ``MAX_STEPS`` > 0 the run stops after that many steps (a partial run): the per-step cost is
 then taken over the steps after ``PARTIAL_SKIP_FRACTION`` of them (the first steps relieve the
 initial overlaps and fill the caches) and the full run is *extrapolated*:
-``steps_projected`` = loading time / dt of the partial run, ``wall_s_projected`` = per-step
-cost x steps_projected. Every extrapolated figure says so (``extrapolated: true``).
+``steps_projected`` = loading time / dt of the partial run, ``cpu_s_projected`` (``wall_s_projected``)
+= CPU (wall) time per step x steps_projected. The cost per step grows as the contacts multiply,
+so the projection is a lower bound; every extrapolated row says so (``extrapolated: true``).
 
 Targets (issue 15, printed, never asserted): the default job within ``TARGET_DEFAULT_JOB_S`` and
 1,000 particles within ``TARGET_1000_S`` on 2 threads, all-in at most ``TARGET_ALL_IN_OVER_ELEMENT``
-times the element kernel.
+times the element kernel. One-thread rows are judged on CPU time, others on wall time.
 """
 
 from __future__ import annotations
@@ -167,6 +172,8 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
     out["contact_ns_per_surface_node_step"] = (1e9 * out["cpu_contact_s"] / (steps * out["surface_nodes"])
                                                if out["surface_nodes"] and steps else None)
     out["broad_phase_builds"] = s.get("contact.broad_phase_builds")
+    out["pair_slots_final"] = contact.search.n_slots if contact is not None else 0
+    out["candidates_final"] = contact.search.n_candidates if contact is not None else 0
     out["bytes_per_element"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / tets
     out["ke_ie"] = s.get("max_ke_ie_ratio")
     out["axial_stress_final"] = s.get("axial_stress_final")
