@@ -119,7 +119,8 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
     from mpfem.compaction import CompactionSpec, CompactionTest
 
     t_import = time.perf_counter()
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    threads = min(threads, numba.config.NUMBA_NUM_THREADS)  # the threads the run gets (NUMBA_NUM_THREADS caps them)
+    numba.set_num_threads(threads)
     test = CompactionTest(CompactionSpec(packing=packing, to_density=to_density, threads=threads))
     timers: dict[str, float] = {}
     stamps: list[tuple[int, float, float]] = []
