@@ -242,15 +242,19 @@ def _line(name, value, target):
 
 
 def linear_fit(rows: list[dict]) -> dict | None:
-    """Contact CPU time per step against surface nodes: the log-log slope (1 = linear)."""
-    pts = [(r["surface_nodes"], r["cpu_contact_s"] / r["steps"]) for r in rows if r.get("surface_nodes") and r["steps"]]
-    if len({p[0] for p in pts}) < 2:
+    """Contact CPU time per step against surface nodes and against pair slots (at the end of
+    each run): the log-log slopes (1 = linear)."""
+    pts = [r for r in rows if r.get("surface_nodes") and r["steps"] and r.get("pair_slots_final")]
+    if len({r["surface_nodes"] for r in pts}) < 2:
         return None
     import numpy as np
 
-    x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
-    return {"log_log_slope_contact_time_vs_surface_nodes": float(np.polyfit(x, y, 1)[0]),
-            "surface_nodes": [p[0] for p in pts], "contact_s_per_step": [p[1] for p in pts]}
+    y = np.log([r["cpu_contact_s"] / r["steps"] for r in pts])
+    nodes, slots = [r["surface_nodes"] for r in pts], [r["pair_slots_final"] for r in pts]
+    return {"log_log_slope_contact_time_vs_surface_nodes": float(np.polyfit(np.log(nodes), y, 1)[0]),
+            "log_log_slope_contact_time_vs_pair_slots": float(np.polyfit(np.log(slots), y, 1)[0]),
+            "surface_nodes": nodes, "pair_slots_final": slots,
+            "contact_cpu_s_per_step": [float(v) for v in np.exp(y)]}
 
 
 def run_scale(sizes=SIZES, threads: int = 1, partial: dict | None = None, cache=None, progress=print) -> dict:
@@ -297,8 +301,9 @@ def format_table(out: dict) -> str:
     lines.extend(out["targets"])
     cs = out.get("contact_scaling")
     if cs:
-        lines.append(f"  contact time per step vs surface nodes: log-log slope "
-                     f"{cs['log_log_slope_contact_time_vs_surface_nodes']:.3f} (1 = linear)")
+        lines.append(f"  contact CPU time per step: log-log slope {cs['log_log_slope_contact_time_vs_surface_nodes']:.3f} "
+                     f"against the surface nodes, {cs['log_log_slope_contact_time_vs_pair_slots']:.3f} against the "
+                     "pair slots (1 = linear)")
     return "\n".join(lines)
 
 
