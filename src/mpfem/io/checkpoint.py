@@ -28,8 +28,11 @@ import numpy as np
 
 from mpfem.errors import InputError
 
-#: Version of the layout above; a checkpoint of another version is refused.
-FORMAT_VERSION = 1
+#: Version of the layout above; a checkpoint of another version is refused. 2: the state's node
+#: and element arrays are in the model's renumbered order (``solver.renumber``, on by default
+#: since 2), which a version-1 state of the same shape would silently scramble; the moduli
+#: probe's stages and the compaction's per-particle rows joined the state.
+FORMAT_VERSION = 2
 #: The ``format`` attribute that marks an mpfem checkpoint.
 FORMAT_NAME = "mpfem-checkpoint"
 #: File name of a run's checkpoint in its output folder.
