@@ -120,10 +120,9 @@ def _sphere_probe(cell):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 14 not met yet: at mesh 0.15 the wall cell's x probe does not relax "
-                   "within its damped hold (relaxation 4.8 %, C_11 139 against 297 / 283 on y / z): a slow mode "
-                   "(overdamped by the hold's damping) remains; at mesh 0.2 both relax but the periodic normal block's "
-                   "asymmetry is 2.2 % (docs/compaction.md)")
+@pytest.mark.xfail(strict=True, reason="issue 14 not met yet: the wall cell now relaxes at mesh 0.15 (kinetic damping: "
+                   "relaxation 6.5e-7, asymmetry 0.4 %), but the periodic cell's run stops with an energy blow-up in the "
+                   "probe (its energy balance drifts from the loading on; docs/compaction.md)")
 def test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe():
     """Issue 14: the elastic limit (one elastic sphere, the sc lattice) probed in the periodic
     cell and in the wall cell. Frictionless, the contact of the sphere with its image is by
@@ -163,32 +162,90 @@ def _probe_programme():
 
 
 def test_probe_damping_acts_in_the_holds_only_and_books_its_dissipation():
-    """ProbeDamping: zero during the loading step and the probe's ramps, f = -alpha m v during
-    its holds, and the energy it takes, alpha dt sum m v^2 per increment (the dissipation of a
-    dashpot force -alpha m v over dt at velocity v), is its ALLVD."""
+    """ProbeDamping, the wall cell's kinetic damping: nothing during the loading step and the
+    probe's ramps; in a hold, nothing while the on-step kinetic energy sum m |v + dt/2 f / m|^2 / 2 rises, and
+    when it falls every node's on-step velocity becomes zero (exactly: v = -dt/2 f / m) and the
+    kinetic energy it had is its ALLVD (the solver's ALLKE formula, an independent code path).
+    The periodic cell's holds: f = -alpha m v and its dissipation alpha dt sum m v^2 (the work
+    of that dashpot force over dt)."""
     from mpfem.compaction.moduli import ProbeDamping
+    from mpfem.solver._kernels import on_step_kinetic_energy
 
     prog = _probe_programme()
     seg = prog.current
     stage = seg.duration / seg.stages
     term = ProbeDamping(prog)
     term.mass = np.array([2.0e-9, 3.0e-9])
-    assert term.alpha(seg.t_start - 1e-9) == 0.0 and term.alpha(seg.t_start + 0.5 * seg.ramp) == 0.0
-    assert term.alpha(seg.t_start + stage + 0.5 * seg.ramp) == 0.0  # the next stage's ramp
+    term.inv_mass = 1.0 / term.mass
+    assert not term.in_hold(seg.t_start - 1e-9) and not term.in_hold(seg.t_start + 0.5 * seg.ramp)
+    assert not term.in_hold(seg.t_start + stage + 0.5 * seg.ramp)  # the next stage's ramp
     t_hold = seg.t_start + seg.ramp + 0.5 * (stage - seg.ramp)
-    alpha = term.alpha(t_hold)
-    assert alpha > 0.0
+    assert term.in_hold(t_hold)
 
     class _S:
-        t, dt, v, force = t_hold, 1e-8, np.array([[1.0, 2.0, 0.0], [0.0, 0.0, 3.0]]), np.zeros((2, 3))
+        t, dt, v, force = t_hold, 1e-8, np.array([[1.0, 2.0, 0.0], [0.0, 0.0, 3.0]]), np.array([[1e-9, 0.0, 0.0],
+                                                                                              [0.0, 0.0, -2e-9]])
 
+    term.apply(None, _S)  # the first increment of the search: nothing changes
+    assert np.array_equal(_S.v, [[1.0, 2.0, 0.0], [0.0, 0.0, 3.0]]) and term.energies()["ALLVD"] == 0.0
+    _S.v = 0.5 * _S.v  # the kinetic energy fell: a peak has passed
+    ke = on_step_kinetic_energy(term.mass, _S.v, _S.force, term.inv_mass, 0.5 * _S.dt)
     term.apply(None, _S)
-    assert np.allclose(_S.force, -alpha * term.mass[:, None] * _S.v, rtol=1e-14)
-    assert term.energies()["ALLVD"] == pytest.approx(alpha * 1e-8 * (2e-9 * 5.0 + 3e-9 * 9.0), rel=1e-14)
+    assert on_step_kinetic_energy(term.mass, _S.v, _S.force, term.inv_mass, 0.5 * _S.dt) == pytest.approx(0.0, abs=1e-30)
+    assert term.energies()["ALLVD"] == ke and term.summary()["resets"] == 1
+    _S.t = seg.t_start + stage + 0.5 * seg.ramp  # a ramp: no reset however the energy moves
+    v_ramp = np.ones((2, 3))
+    _S.v = v_ramp.copy()
+    term.apply(None, _S)
+    assert np.array_equal(_S.v, v_ramp) and term.summary()["resets"] == 1
+    prog.probe_shear = True  # the periodic cell's holds: f = -alpha m v, its work alpha dt sum m v^2
+    from mpfem.compaction.moduli import probe_damping_alpha, probe_hold
+
+    alpha, before = probe_damping_alpha(probe_hold(seg)), term.dissipated
+    _S.t, _S.force = t_hold, np.zeros((2, 3))
+    term.apply(None, _S)
+    assert np.allclose(_S.force, -alpha * term.mass[:, None] * v_ramp, rtol=1e-14)
+    assert term.dissipated - before == pytest.approx(alpha * _S.dt * float(np.sum(term.mass * 3.0)), rel=1e-14)
+
+
+def test_probe_damping_stops_a_slow_mode_at_its_first_peak():
+    """Two uncoupled oscillators, a slow one (omega_1) holding 99 % of the energy and a fast one
+    (omega_2 = 50 omega_1), integrated by the solver's central difference with ProbeDamping's
+    reset: the energy left after one quarter period of the slow mode is below (omega_1 dt)^2
+    (the reset comes within one increment of the slow mode's peak, where its displacement is
+    |x| <= x0 omega_1 dt, so at most that fraction of its energy is left) plus the fast mode's
+    1 %, reset too (its first peaks stop the slow mode early, which then restarts from rest).
+    Reference: the oscillators' exact motion between resets."""
+    from mpfem.compaction.moduli import stop_nodes
+    from mpfem.solver._kernels import on_step_kinetic_energy
+
+    m = np.array([1.0e-9, 1.0e-9])
+    omega = np.array([1.0e4, 5.0e5])
+    dt = 0.5 / omega[1]  # omega_2 dt = 0.5 (stable), omega_1 dt = 0.01
+    x = np.array([[1.0e-3, 0.0, 0.0], [1.0e-3 * omega[0] / omega[1] * np.sqrt(0.01 / 0.99), 0.0, 0.0]])  # 99 % / 1 %
+    v = np.zeros((2, 3))
+
+    def energy(x, v, f):
+        return on_step_kinetic_energy(m, v, f, 1.0 / m, 0.5 * dt) + 0.5 * float(np.sum(m * omega**2 * x[:, 0] ** 2))
+
+    f = -(m * omega**2)[:, None] * x
+    e0 = energy(x, v, f)
+    ke_last, resets = 0.0, 0
+    for _ in range(int(0.5 * np.pi / omega[0] / dt) + 20):  # a quarter of the slow period, and a margin
+        ke = on_step_kinetic_energy(m, v, f, 1.0 / m, 0.5 * dt)
+        if ke < ke_last:
+            stop_nodes(v, f, 1.0 / m, 0.5 * dt)
+            resets, ke = resets + 1, 0.0
+        ke_last = ke
+        v += dt * f / m[:, None]
+        x += dt * v
+        f = -(m * omega**2)[:, None] * x
+    assert resets >= 1
+    assert energy(x, v, f) / e0 < (omega[0] * dt) ** 2 + 0.01
 
 
 def test_probe_damping_decays_an_oscillator_as_stated():
-    """A mass on a spring (omega = 20 alpha, underdamped) integrated by the solver's central
+    """The periodic cell's holds (mass-proportional damping): a mass on a spring (omega = 20 alpha, underdamped) integrated by the solver's central
     difference with the damping kernel: over the first half of a hold its energy falls as
     exp(-alpha t) (the amplitude as exp(-alpha t / 2)), i.e. the amplitude by PROBE_DAMPING_DECAY
     (module docstring). Reference: the damped oscillator's exact decay; tolerance 10 % of the

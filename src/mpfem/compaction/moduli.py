@@ -25,19 +25,33 @@ counts as relaxed when its mean stresses over the two quarters differ by less th
 PROBE_RELAXED_FRACTION of the probe's stress change |sigma(+h) - sigma(-h)| (largest component);
 ``relaxation`` reports the worst ratio and a warning names a probe that fails it.
 
-Quasi-static holds (``ProbeDamping``): during each stage's hold, and only then, the nodes feel
-mass-proportional damping f = -alpha m v (Rayleigh's alpha term: Abaqus's ``*DAMPING, ALPHA``,
-LS-DYNA's ``*DAMPING_GLOBAL``), with v the node's velocity (the cell and the walls stand still
-during a hold, so v is the motion relative to the cell). An underdamped mode's amplitude decays
-as exp(-alpha t / 2) whatever its frequency; alpha = 4 ln(1 / PROBE_DAMPING_DECAY) / T_hold makes
-it fall by PROBE_DAMPING_DECAY over the first half of the hold, before the stress is read. The
-cell's lowest elastic mode (omega_1 >= pi / T_transit, T_hold = PROBE_HOLD_TRANSITS transits)
-keeps a damping ratio alpha / (2 omega_1) <= 2 ln(1 / decay) / (pi PROBE_HOLD_TRANSITS) = 0.11,
-underdamped, so the decay holds for it too. The damping force vanishes as the cell comes to
-rest, so it does not bias the relaxed stress; without it a particle between undamped walls
-rattles through the whole hold (the one-sphere wall cell did). The ramps and every other step
-run undamped; the dissipated energy is booked as ALLVD (the solver's viscous dissipation) and
-the summary gives ``damping`` (alpha, 1/s) in ``moduli``.
+Quasi-static holds (``ProbeDamping``): during each stage's hold, and only then, the nodes are
+brought to rest. The cell and the walls stand still during a hold, so v is the motion relative
+to them. The ramps and every other step run undamped; the energy taken is booked as ALLVD (the
+solver's viscous dissipation) and the summary gives ``probe_damping`` (``dissipation`` mJ,
+``resets``). Neither scheme biases the relaxed stress (both act on the motion only).
+
+- The wall cell: kinetic damping (the dynamic relaxation of Abaqus's and LS-DYNA's quasi-static
+  solutions, with Underwood's restart). The on-step kinetic energy KE(t) = sum m |v(t - dt/2)
+  + dt/2 f / m|^2 / 2 (the solver's ALLKE) is followed from increment to increment and, when it
+  falls (a peak has passed), every node is stopped: v(t - dt/2) = -dt/2 f / m, so the on-step
+  velocity is zero and the motion restarts from rest, v(t + dt/2) = dt/2 f / m (a step
+  x += dt^2 f / (2 m), stable within the central-difference bound dt omega <= 2; stopping
+  v(t - dt/2) itself makes it dt^2 f / m, unstable for dt omega > sqrt 2 when resets follow each
+  other: it blew up, measured). A mode that dominates the motion loses its energy at its first
+  peak, a quarter of its period, whatever its frequency: the slow mode of a particle between the
+  walls is not slowed down, as mass-proportional damping slows every mode slower than alpha / 2
+  (it relaxes as exp(-omega^2 t / alpha); the one-sphere wall cell at mesh 0.15 kept 4.8 % of
+  its x probe's change in the hold's second half with it, 6.5e-7 with kinetic damping).
+- The periodic cell: mass-proportional damping f = -alpha m v (Rayleigh's alpha term: Abaqus's
+  ``*DAMPING, ALPHA``, LS-DYNA's ``*DAMPING_GLOBAL``). An underdamped mode's amplitude decays as
+  exp(-alpha t / 2) whatever its frequency; alpha = 4 ln(1 / PROBE_DAMPING_DECAY) / T_hold makes
+  it fall by PROBE_DAMPING_DECAY over the first half of the hold; ``damping`` in ``moduli``
+  gives alpha (1/s). Kinetic damping fails there (measured, one sphere at mesh 0.15): the
+  periodic contact keeps a high-frequency motion alive (its energy balance drifts by ~10 % of
+  the work over the loading already), whose kinetic-energy peaks reset the cell every ~3
+  increments, so the slow modes (the frictionless sphere's shear and rotation) stall
+  (relaxation 37 %) and the booked resets drive the balance error past the solver's 50 % stop.
 
 The compliance S = C_sym^-1 of the symmetric part gives the orthotropic constants E_i = 1 / S_ii
 and nu_ij = -S_ji / S_ii (i, j normal; the lateral contraction eps_j = -nu_ij sigma_i / E_i),
@@ -56,60 +70,73 @@ import numpy as np
 
 from mpfem.compaction.programme import PROBE_NORMAL_STAGES, PROBE_STAGES
 from mpfem.contact.term_state import CheckpointedTerm
+from mpfem.solver._kernels import on_step_kinetic_energy
 
 #: A probe stage counts as relaxed when the mean stress of the two last quarters of its hold
 #: differ by less than this fraction of the probe's stress change (module docstring).
 PROBE_RELAXED_FRACTION = 0.02
 #: The Voigt components' names, in messages.
 VOIGT = ("xx", "yy", "zz", "yz", "zx", "xy")
-#: The holds' damping makes an underdamped mode's amplitude fall by this factor over the first
-#: half of a hold (module docstring): three decades, below the 2 % relaxation criterion with room.
+#: The periodic cell's holds' mass-proportional damping makes an underdamped mode's amplitude
+#: fall by this factor over the first half of a hold (module docstring): three decades, below
+#: the 2 % relaxation criterion with room.
 PROBE_DAMPING_DECAY = 1.0e-3
 
 
 def probe_damping_alpha(hold: float) -> float:
-    """Mass-proportional damping coefficient alpha (1/s) for a hold of ``hold`` s (module docstring)."""
+    """Mass-proportional damping coefficient alpha (1/s) of the periodic cell's holds, for a
+    hold of ``hold`` s (module docstring)."""
     return 4.0 * math.log(1.0 / PROBE_DAMPING_DECAY) / hold
 
 
 def probe_hold(seg) -> float:
     """The hold time (s) of one stage of a probe segment."""
     return seg.duration / seg.stages - seg.ramp
-
-
 class ProbeDamping(CheckpointedTerm):
-    """Mass-proportional damping f = -alpha m v during the holds of a moduli probe, nothing
-    elsewhere (module docstring); its dissipation is ALLVD (mJ)."""
+    """Kinetic damping during the holds of a moduli probe, nothing elsewhere (module docstring):
+    when the on-step kinetic energy passes a peak every node is stopped; the energy so removed is
+    ALLVD (mJ)."""
 
     name = "probe_damping"
     kind = "damping"
-    CHECKPOINT_STATE = ("dissipated",)
+    CHECKPOINT_STATE = ("dissipated", "ke_last", "resets")
 
     def __init__(self, programme):
         self.programme = programme
         self.dissipated = 0.0
-        self.mass = None
+        self.ke_last = 0.0
+        self.resets = 0
+        self.mass = self.inv_mass = None
 
     def bind(self, model) -> None:
-        self.mass = model.masses.mass
+        self.mass, self.inv_mass = model.masses.mass, model.masses.inv_mass
 
     def stable_dt(self, model) -> float:
-        # alpha dt = 4 ln(1e3) dt / T_hold, with T_hold thousands of increments: far inside the
-        # central-difference bound of a damped mode (dt <= 2 / omega for alpha dt << 1)
+        # a reset leaves v(t + dt/2) = dt/2 f / m: the step x += dt^2 f / (2 m) of a restart is
+        # stable within the central-difference bound dt omega <= 2 (module docstring)
         return math.inf
 
-    def alpha(self, t: float) -> float:
-        """alpha (1/s) at time t: that of the probe's holds, 0 elsewhere."""
+    def in_hold(self, t: float) -> bool:
+        """Whether t lies in the hold of a probe stage."""
         prog = self.programme
         seg = prog.current
-        if prog.finished_at is not None or seg.stop != "probe" or seg.probe_stage(t)[1] < 0.0:
-            return 0.0
-        return probe_damping_alpha(probe_hold(seg))
+        return prog.finished_at is None and seg.stop == "probe" and seg.probe_stage(t)[1] >= 0.0
 
     def apply(self, model, state) -> None:
-        alpha = self.alpha(state.t)
-        if alpha > 0.0:
+        if not self.in_hold(state.t):
+            self.ke_last = 0.0  # outside a hold: the next hold starts its own peak search
+            return
+        if self.programme.probe_shear:  # the periodic cell: mass-proportional damping (module docstring)
+            alpha = probe_damping_alpha(probe_hold(self.programme.current))
             self.dissipated += alpha * state.dt * mass_damping(state.force, state.v, self.mass, alpha)
+            return
+        ke = on_step_kinetic_energy(self.mass, state.v, state.force, self.inv_mass, 0.5 * state.dt)
+        if ke < self.ke_last:  # the peak has passed: stop every node, the energy is dissipated
+            stop_nodes(state.v, state.force, self.inv_mass, 0.5 * state.dt)
+            self.dissipated += ke
+            self.resets += 1
+            ke = 0.0
+        self.ke_last = ke
 
     def energies(self) -> dict:
         return {"ALLVD": self.dissipated}
@@ -118,7 +145,7 @@ class ProbeDamping(CheckpointedTerm):
         return {}
 
     def summary(self) -> dict:
-        return {"dissipation": self.dissipated}
+        return {"dissipation": self.dissipated, "resets": self.resets}
 
 
 @nb.njit(cache=True)
@@ -133,6 +160,16 @@ def mass_damping(force, v, mass, alpha):
             vv += v[a, i] * v[a, i]
         total += mass[a] * vv
     return total
+
+
+@nb.njit(cache=True)
+def stop_nodes(v, force, inv_mass, half_dt):
+    """Stop every node at t: v(t - dt/2) = -dt/2 f / m (f the complete force at t, N; m t; v
+    mm/s), so the on-step velocity v(t - dt/2) + dt/2 f / m is zero and the next half step starts
+    from v(t + dt/2) = dt/2 f / m (module docstring)."""
+    for a in range(v.shape[0]):
+        for i in range(3):
+            v[a, i] = -half_dt * force[a, i] * inv_mass[a]
 
 
 def stage_stresses(seg) -> tuple[np.ndarray, np.ndarray]:
@@ -166,7 +203,8 @@ def moduli(seg, warnings: list | None = None) -> dict:
             warnings.append(f"moduli probe of {VOIGT[j]}: the stress still moved by {ratio:.2%} of the probe's "
                             f"change during its hold (criterion {PROBE_RELAXED_FRACTION:.0%}): not relaxed")
     out = {"C": C.tolist(), **orthotropic(C), "probe_strain": h, "relaxation": relax,
-           "damping": probe_damping_alpha(probe_hold(seg)), "start_stress": (-mean[0]).tolist()}
+           "damping": probe_damping_alpha(probe_hold(seg)) if n == 6 else "kinetic",
+           "start_stress": (-mean[0]).tolist()}
     if n == 3:
         out["shear"] = "not available: the wall cell strains only normally (3x3 normal block)"
     return out
