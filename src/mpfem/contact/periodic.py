@@ -278,7 +278,7 @@ class PeriodicContact(CheckpointedTerm):
     def node_forces(self) -> np.ndarray:
         """(n, 3) contact force on every real node at the last apply (N), ghosts folded back."""
         f = np.zeros((self.n_real, 3))
-        fold_images(self._xs.force, self.ghost_src, self.ghost_part, self.offsets, self.n_real, f)
+        fold_active(self._xs.force, self.ghost_src, self.ghost_part, self.offsets, self.n_real, self.active, f)
         return f
 
     def particle_pairs(self, model, state) -> dict:
@@ -369,31 +369,15 @@ def image_displacement2(nodes, node_part, wrap, x, x_ref, dH):
 
 @nb.njit(cache=True)
 def fold_active(fe, src, part, offsets, n, active, force):
-    """fold_images over the real nodes and the ghosts in ``active`` (the others carry no force)."""
+    """force[i] += fe[i] (real nodes), force[src_g] += fe[n + g] for the ghosts g in ``active``
+    (the others carry no force; N); returns the cell's force F_ij = -sum_g fe[n + g, i] o_g,j
+    (N), whose work F : dH is the cell's on the particles."""
     F = np.zeros((3, 3))
     for i in range(n):
         for d in range(3):
             force[i, d] += fe[i, d]
     for k in range(active.shape[0]):
         g = active[k]
-        a = src[g]
-        for d in range(3):
-            f = fe[n + g, d]
-            force[a, d] += f
-            for j in range(3):
-                F[d, j] -= f * offsets[part[g], j]
-    return F
-
-
-@nb.njit(cache=True)
-def fold_images(fe, src, part, offsets, n, force):
-    """force[i] += fe[i] (real nodes), force[src_g] += fe[n + g] (images: N); returns the cell's
-    force F_ij = -sum_g fe[n + g, i] o_g,j (N), whose work F : dH is the cell's on the particles."""
-    F = np.zeros((3, 3))
-    for i in range(n):
-        for d in range(3):
-            force[i, d] += fe[i, d]
-    for g in range(src.shape[0]):
         a = src[g]
         for d in range(3):
             f = fe[n + g, d]
