@@ -118,10 +118,11 @@ def surface_penalty(model, penalty_scale: float, parts=None, region=None) -> tup
     return np.ascontiguousarray(nodes, dtype=np.int64), np.ascontiguousarray(penalty_scale * k)
 
 
-def _median_surface_edge(model, nodes) -> float:
-    """Median edge (mm) of the surface triangles at ``nodes`` (0 without any)."""
+def median_surface_edge(model, nodes=None) -> float:
+    """Median edge (mm) of the surface triangles at ``nodes`` (all of them for None; 0 without any)."""
     tris = model.surface_triangles
-    tris = tris[np.isin(tris, nodes).any(axis=1)]
+    if nodes is not None:
+        tris = tris[np.isin(tris, nodes).any(axis=1)]
     if tris.size == 0:
         return 0.0
     X = model.geometry.X
@@ -164,7 +165,7 @@ class _ReachSprings(_NodeSprings):
 
     def _start_reach(self, model, gap0: np.ndarray) -> None:
         """At bind: the reach (mm) and the nodes within it, or behind the wall, at gaps ``gap0``."""
-        self.reach = WALL_SPRING_REACH_EDGES * _median_surface_edge(model, self.nodes)
+        self.reach = WALL_SPRING_REACH_EDGES * median_surface_edge(model, self.nodes)
         self.near = gap0 <= self.reach
         self._within = np.zeros(self.nodes.size, dtype=bool)
         self._grown = True

@@ -56,18 +56,13 @@ import numpy as np
 
 from mpfem.contact.penalty import DEFAULT_SKIN_FRACTION
 from mpfem.contact.term_state import CheckpointedTerm
+from mpfem.contact.walls import median_surface_edge
+from mpfem.solver._kernels import add_springs
 
 #: A wall's spring counts on a node once the node's gap is below this fraction of the median
 #: surface edge: the broad phase's default skin fraction, so walls and particles count the nodes
 #: about to touch alike (a node moves far less than this in one increment).
 WALL_SKIN_FRACTION = DEFAULT_SKIN_FRACTION
-
-
-@nb.njit(cache=True)
-def add_rows(nodes, k, k_row):
-    """k_row[nodes[i]] += k[i]: a term's spring row sums (N/mm) onto the nodes."""
-    for i in range(nodes.shape[0]):
-        k_row[nodes[i]] += k[i]
 
 
 @nb.njit(cache=True)
@@ -149,10 +144,7 @@ class ContactMassScaling(CheckpointedTerm):
             target = self.dt_safety * float(model.element_stable_increments().min())
         self.target_dt = float(target)
         self.omega2_max = (2.0 * self.dt_safety / self.target_dt) ** 2
-        tris = model.surface_triangles
-        p = model.geometry.X[tris]
-        edges = np.linalg.norm(p[:, [1, 2, 0]] - p, axis=2)
-        self.skin = WALL_SKIN_FRACTION * float(np.median(edges)) if edges.size else 0.0
+        self.skin = WALL_SKIN_FRACTION * median_surface_edge(model)
         self.k_row = np.zeros(model.n_nodes)
         self._work = self._added = 0.0
         self._nodes = 0
@@ -166,7 +158,7 @@ class ContactMassScaling(CheckpointedTerm):
             if not hasattr(term, "springs_changed") and gap is not None and gap.shape == nodes.shape:
                 add_near_springs(nodes, k, gap, self.skin, k_row)
             else:  # particle contact (rows of its skin's slots), or a term whose contact is unknown
-                add_rows(nodes, k, k_row)
+                add_springs(k_row, nodes, k)
         d_energy, added, new_nodes, self._omega2 = grow_masses(
             k_row, self.row0, self.mass0, self.mass, self.inv_mass, state.v, state.force, 0.5 * state.dt,
             self.omega2_max)
