@@ -14,6 +14,10 @@ vt_ptr/vt_tri   CSR slave index -> facets around that node (for vertex pseudo-no
 k_node          (s,) penalty stiffness of each slave node (the largest of its own facets'); a pair
                 uses k = min(k_tri[t], k_node[i]), so that the spring is bounded by both sides' own
                 mesh (LS-DYNA's SOFT=0 rule) and the stable increment has a local bound
+k_vertex        (s,) the master side's stiffness at each surface node (slave index), or empty: with it
+                a pair uses k = min(sum_i w_i k_vertex[facet node i], k_node[i]) instead, the master's
+                stiffness interpolated at the closest point, continuous across the master's edges
+                and vertices (``ParticleContact(master_stiffness="nodal")``)
 
 Closest point (Ericson, Real-Time Collision Detection, 5.1.5): the point c of triangle
 (a, b, c) nearest to the slave node p, with barycentric weights w (sum 1, all >= 0) and the
@@ -257,7 +261,7 @@ def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_t
 @nb.njit(cache=True, parallel=True)
 def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot_ptr, slot_cand_ptr, cand_tri,
                 k_tri, k_node, mu, tau_max, area, relief, relief_prev, hist, p_near, p_tri, p_w, p_f, p_fn, p_g,
-                p_k, p_e, p_d, p_dw):
+                p_k, p_e, p_d, p_dw, k_vertex):
     """Penalty (+ Coulomb friction if mu > 0) forces of every pair slot into the slot buffers.
 
     Slave-parallel; slave i writes only its slots j in slot_ptr[i]..slot_ptr[i + 1]. hist (n, 4)
@@ -269,8 +273,10 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
     acts, g < 0, else -1), p_f (force on the slave node, N), p_fn (normal force, N), p_g (gap g,
     mm, whatever the sign), p_e (stored energy, mJ), p_d (slip dissipation, mJ), p_dw (work of the spring's change
     relief_prev -> relief at the current gap, mJ).
-    tau_max <= 0: no shear-traction cap.
+    tau_max <= 0: no shear-traction cap. k_vertex empty: the master's stiffness is its facet's
+    k_tri[t]; else the closest point's interpolation of k_vertex (module docstring).
     """
+    nodal = k_vertex.shape[0] > 0
     for i in prange(slaves.shape[0]):
         a = slaves[i]
         for j in range(slot_ptr[i], slot_ptr[i + 1]):
@@ -282,7 +288,11 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
             k = 0.0
             kn = 0.0
             if t >= 0:
-                k = min(k_tri[t], k_node[i])
+                km = k_tri[t]
+                if nodal:
+                    km = (wa * k_vertex[tri_local[t, 0]] + wb * k_vertex[tri_local[t, 1]]
+                          + wc * k_vertex[tri_local[t, 2]])
+                k = min(km, k_node[i])
                 p_k[j] = k
                 p_w[j, 0] = wa
                 p_w[j, 1] = wb

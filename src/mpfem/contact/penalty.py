@@ -18,6 +18,21 @@ K_e the bulk modulus, V_e the reference volume of the facet's element, A_t its r
 The default scale (``DEFAULT_PENALTY_SCALE``) comes from the Hertz-pair study in
 docs/contact.md. Taking the smaller of the two sides keeps the spring local.
 
+The master's k_t jumps where the closest point crosses an edge between facets of different
+k_t (the gap is continuous there, the spring is not), so a loaded node that slides over an edge,
+or rests on it, sees its force jump by the ratio of the two facets' springs. With
+``master_stiffness="nodal"`` the master's stiffness is instead interpolated at the closest point
+from a per-node value, the mean k_t of the facets around each node::
+
+    k_m = sum_i w_i k_v,i,   k_v,i = mean of k_t' over the facets t' around node i,   k = min(k_m, k_s)
+
+continuous across the master's edges and vertices (w the closest point's weights; on a mesh of
+equal facets k_m = k_t). Measured: one frictionless sphere (mesh 0.15) in the periodic cell rests
+on its image with loaded nodes on master edges; with the facet rule such a node's force jumped
+by 24 % across the edge at every increment (a chatter that the bulk viscosity damped while the
+energy balance drifted by 10 % of the work, and then blew up in the moduli probe); with the nodal
+rule the balance holds to 0.05 % (docs/compaction.md, "The moduli probe").
+
 With ``stiffness="mass"`` (LS-DYNA SOFT=1, OpenRadioss TYPE24/25) the springs come from the node
 masses and the increment instead::
 
@@ -82,6 +97,10 @@ DEFAULT_PENALTY_SCALE = 10.0
 #: k = s m / dt^2 (the node's mass and the increment: contact never sets the increment).
 STIFFNESS_KINDS = ("geometric", "mass")
 
+#: How the master side's stiffness of a pair is taken: "facet" k_t of the closest point's facet,
+#: "nodal" the closest point's interpolation of the facets' mean around each node (module docstring).
+MASTER_STIFFNESS_KINDS = ("facet", "nodal")
+
 #: Default s in k = s m / dt^2 (``stiffness="mass"``): LS-DYNA's SOFSCL default. One pair adds
 #: 2 s = 0.2 (with the row headroom 0.25) of 1/dt^2 to a node's k/m, against the 4/dt^2 of the
 #: stability limit; the penetration under a force F is F dt^2 / (s m).
@@ -133,6 +152,8 @@ class ParticleContact(CheckpointedTerm):
              tributary area; None for no cap (Procopio & Zavaliangos: sigma_y / sqrt(3)).
     skin: broad-phase skin (mm); None for ``DEFAULT_SKIN_FRACTION`` of the median surface edge.
     pairs: [(part_a, part_b), ...] part names that may touch; None for every pair of parts.
+    master_stiffness: "facet" (default) or "nodal" (the master's stiffness continuous across its
+                      edges; module docstring).
     """
 
     name = "contact"
@@ -143,7 +164,10 @@ class ParticleContact(CheckpointedTerm):
 
     def __init__(self, friction: float = 0.0, penalty_scale: float | None = None,
                  tau_max: float | None = None, skin: float | None = None, pairs=None,
-                 stiffness: str = "geometric"):
+                 stiffness: str = "geometric", master_stiffness: str = "facet"):
+        if master_stiffness not in MASTER_STIFFNESS_KINDS:
+            raise InputError("contact.master_stiffness", f"must be one of {MASTER_STIFFNESS_KINDS}, got "
+                             f"{master_stiffness!r}", '"facet" (k of the closest facet) or "nodal" (continuous)')
         if stiffness not in STIFFNESS_KINDS:
             raise InputError("contact.stiffness", f"must be one of {STIFFNESS_KINDS}, got {stiffness!r}",
                              '"geometric" (k = f K A^2 / V) or "mass" (k = s m / dt^2)')
@@ -166,6 +190,7 @@ class ParticleContact(CheckpointedTerm):
         self.friction = float(friction)
         self.penalty_scale = float(penalty_scale)
         self.stiffness = stiffness
+        self.master_stiffness = master_stiffness
         #: mass-based springs spend the solver's dt_safety margin (penalty_increment)
         self.stiffness_margin = stiffness == "mass"
         self.tau_max = None if tau_max is None else float(tau_max)
@@ -233,6 +258,11 @@ class ParticleContact(CheckpointedTerm):
         else:
             np.maximum.at(k_node, inverse, self.k_tri[:, None])
         self.k_node = np.ascontiguousarray(k_node)
+        self.k_vertex = np.zeros(0)  # "facet": the kernel takes k_tri
+        if self.master_stiffness == "nodal":
+            facets_around = np.bincount(inverse.ravel(), minlength=s)
+            k_sum = np.bincount(inverse.ravel(), weights=np.repeat(self.k_tri, 3), minlength=s)
+            self.k_vertex = np.ascontiguousarray(k_sum / np.maximum(facets_around, 1))
         self.row = np.zeros(s)
         self.row_used = np.zeros(s)
         self._resize_slots(0)
@@ -320,7 +350,7 @@ class ParticleContact(CheckpointedTerm):
         CK.pair_forces(self.slaves, state.x, state.v, state.dt, self.tris, *self._topology, bp.slot_ptr,
                        bp.slot_cand_ptr, bp.cand_tri, self.k_tri, self.k_node, self.friction,
                        self.tau_max or 0.0, self.area, relief, relief_prev, self.hist, self.p_near, self.p_tri, self.p_w,
-                       self.p_f, self.p_fn, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw)
+                       self.p_f, self.p_fn, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, self.k_vertex)
 
     def apply(self, model, state) -> None:
         if self.slaves.size == 0:
@@ -380,7 +410,7 @@ class ParticleContact(CheckpointedTerm):
             return {"pairs": 0, "max_penetration": 0.0, "max_penetration_fraction": 0.0, "parts": []}
         skin = max(self.search.skin, INITIAL_OVERLAP_PROBE_EDGES * self.median_edge)
         probe = ParticleContact(penalty_scale=self.penalty_scale, skin=skin, pairs=self.pairs,
-                                stiffness=self.stiffness)
+                                stiffness=self.stiffness, master_stiffness=self.master_stiffness)
         probe.bind(model)
         state = _Probe(x)
         probe.apply(model, state)
