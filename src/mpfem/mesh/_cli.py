@@ -56,6 +56,9 @@ def register(subparsers) -> None:
     q.add_argument("--cells", type=int, default=1, help="--lattice: N^3 unit cells")
     q.add_argument("--spacing", type=float, default=None, help="--lattice: unit-cell side, mm")
     q.add_argument("--mesh-size", type=float, default=None, help="--lattice: element edge, mm (default radius / 4)")
+    q.add_argument("--symmetric", action="store_true",
+                   help="--lattice: mesh one octant of the sphere and mirror it across the three coordinate "
+                        "planes (a mesh that is its own mirror image)")
     q.add_argument("--out", default="packing", help="output folder")
     q.add_argument("--json", action="store_true")
     q.set_defaults(func=_packing)
@@ -110,6 +113,10 @@ def _packing(args) -> int:
     fractions = parse_material_fractions(args.material_fraction) if args.material_fraction else None
     if args.lattice:
         return _lattice(args, fractions)
+    if args.symmetric:
+        from mpfem.errors import InputError
+
+        raise InputError("--symmetric", "mirrors a lattice's sphere", "use it with --lattice sc|bcc|fcc")
     options = {k: v for k, v in dict(radius=args.radius, radius_spread=args.spread, roughness=args.roughness,
                                      target_density=args.density, box=args.box,
                                      subdivisions=args.subdivisions, psd=args.psd,
@@ -152,7 +159,7 @@ def _lattice(args, fractions=None) -> int:
 
     if args.radius is None or args.spacing is None:
         raise InputError("--lattice", "needs --radius and --spacing (mm)", "e.g. --radius 0.5 --spacing 1.0")
-    packing = lattice_packing(args.lattice, args.cells, args.radius, args.spacing, args.mesh_size)
+    packing = lattice_packing(args.lattice, args.cells, args.radius, args.spacing, args.mesh_size, args.symmetric)
     if fractions:
         from mpfem.mesh.packing import assign_materials
 
@@ -165,7 +172,7 @@ def _lattice(args, fractions=None) -> int:
                                 q.min_radius_ratio, q.min_dihedral_deg, q.max_aspect_ratio))
     notes = [packing.source] + _material_notes(packing)
     if args.json:
-        _json(rows, notes, path, packing, {"lattice": args.lattice, "cells": args.cells})
+        _json(rows, notes, path, packing, {"lattice": args.lattice, "cells": args.cells, "symmetric": args.symmetric})
     else:
         _print_table(rows, notes, path, packing)
     return 0

@@ -50,10 +50,15 @@ def lattice_centres(kind: str, cells: int, spacing: float) -> np.ndarray:
     return (sites + SITE_OFFSET[kind]) * spacing
 
 
-def lattice_packing(kind: str, cells: int, radius: float, spacing: float, mesh_size: float | None = None):
+def lattice_packing(kind: str, cells: int, radius: float, spacing: float, mesh_size: float | None = None,
+                    symmetric: bool = False):
     """A ``Packing`` of gmsh-meshed spheres on a lattice (module docstring); box = the periodic
     cell. ``mesh_size`` (mm): the spheres' element edge (default radius / 4). One sphere is
-    meshed and translated to every site, so all spheres have the same mesh."""
+    meshed and translated to every site, so all spheres have the same mesh. ``symmetric``: that
+    sphere is meshed in one octant and mirrored across its three coordinate planes
+    (``primitives.sphere(symmetric=True)``), so the mesh is its own mirror image in every plane
+    through its centre parallel to a face of the cell: a sphere's periodic image across a face
+    (a translate) is then also its mirror image across the plane mid-way."""
     from mpfem.mesh.packing_io import Packing, Particle
     from mpfem.mesh.primitives import sphere
 
@@ -65,9 +70,9 @@ def lattice_packing(kind: str, cells: int, radius: float, spacing: float, mesh_s
         raise InputError("--radius", f"{radius} mm overlaps the neighbours of the {kind} lattice of spacing "
                                      f"{spacing} mm", f"use at most {touch:.6g} mm (spheres touching)")
     size = mesh_size if mesh_size is not None else 0.25 * radius
-    ball = sphere(radius, size)
+    ball = sphere(radius, size, symmetric=symmetric)
     particles = [Particle.from_mesh(k, ball.translated(c)) for k, c in enumerate(centres)]
     L = cells * spacing
     return Packing(np.zeros(3), np.full(3, L), particles,
                    source=f"{kind} lattice, {cells}^3 unit cells of {spacing} mm, spheres of {radius} mm, "
-                          f"mesh size {size} mm (mpfem packing --lattice)", periodic=True)
+                          f"mesh size {size} mm{', mirror-symmetric' if symmetric else ''} (mpfem packing --lattice)", periodic=True)
