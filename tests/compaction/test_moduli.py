@@ -109,36 +109,19 @@ def test_probe_segment_survives_a_checkpoint(tmp_path):
     assert prog.current.stages == 10
 
 
-def _sphere_probe(cell):
+def _sphere_probe(cell, symmetric=False):
     """One elastic sphere (R 0.5, spacing 1, mesh 0.15 mm: the simple-cubic lattice in the
     periodic cell), frictionless, iso pre-strain 8 % in 3e-3 s, probe h = 1e-3 (the contacts'
-    stiffness C h ~ 0.3 MPa), shipped penalties."""
+    stiffness C h ~ 0.3 MPa), shipped penalties; ``symmetric``: the mirror-symmetric mesh."""
     spec = CompactionSpec(cell=cell, steps=[{"path": "iso", "to_strain": 0.08, "duration": 3e-3},
                                             {"probe": "moduli", "probe_strain": 1e-3}],
                           model="elastic", friction=0.0, history_every=100)
-    return CompactionTest(spec, packing=lattice_packing("sc", 1, 0.5, 1.0, 0.15)).run().summary["moduli"]
+    packing = lattice_packing("sc", 1, 0.5, 1.0, 0.15, symmetric=symmetric)
+    return CompactionTest(spec, packing=packing).run().summary["moduli"]
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 14 not met yet: the wall cell now relaxes at mesh 0.15 (kinetic damping: "
-                   "relaxation 6.5e-7, asymmetry 0.4 %), but the periodic cell's run stops with an energy blow-up in the "
-                   "probe (its energy balance drifts from the loading on; docs/compaction.md)")
-def test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe():
-    """Issue 14: the elastic limit (one elastic sphere, the sc lattice) probed in the periodic
-    cell and in the wall cell. Frictionless, the contact of the sphere with its image is by
-    symmetry that of a sphere on a rigid flat wall, so the two cells carry the same stiffness up
-    to (i) the penalty springs, which differ between a particle pair and a particle on a wall
-    (3.9 % in stress at the shipped scale 1 over the closed-die path, test_periodic) and (ii) the
-    image being a translate, not a mirror, of the sphere's mesh, so each face's contact is
-    discretised differently (the three axes of one cell differ by 4-28 % on this coarse mesh,
-    measured). Claims: both probes relaxed (the stated 2 %) and symmetric (issue 14: 2 %); the
-    bulk response, the sum of the 3x3 block's entries (the stress response to an iso strain,
-    each axis's discretisation averaged), within 5 % (3.9 % penalty + 1 %); the cubic averages
-    C11 (mean diagonal) and C12 (mean off-diagonal) within 10 % (the axis-to-axis scatter
-    averaged over three axes). The periodic cell's shear block is not checked here: a
-    frictionless sc lattice resists shear only through its pre-stress (a free-rotation mode;
-    test_elastic_cube_filling_the_periodic_cell_gives_the_continuum_shear_modulus checks G)."""
-    walls, periodic = _sphere_probe("walls"), _sphere_probe("periodic")
+def _assert_probes_match(walls, periodic):
+    """The claims of issue 14's probe match (test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe)."""
     Cw, Cp = np.array(walls["C"]), np.array(periodic["C"])[:3, :3]
     print("walls", Cw.round(1).tolist(), walls["asymmetry"], walls["relaxation"])
     print("periodic", np.array(periodic["C"]).round(1).tolist(), periodic["asymmetry"], periodic["relaxation"])
@@ -150,6 +133,49 @@ def test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe():
     assert np.diag(Cw).mean() == pytest.approx(np.diag(Cp).mean(), rel=0.10)
     assert Cw[off].mean() == pytest.approx(Cp[off].mean(), rel=0.10)
     assert walls["G"] is None and len(periodic["G"]) == 3
+
+
+@pytest.mark.slow
+def test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe():
+    """Issue 14: the elastic limit (one elastic sphere, the sc lattice) probed in the periodic
+    cell and in the wall cell. Frictionless, the contact of the sphere with its image is by
+    symmetry that of a sphere on a rigid flat wall, so the two cells carry the same stiffness up
+    to (i) the penalty springs, which differ between a particle pair and a particle on a wall
+    (3.9 % in stress at the shipped scale 1 over the closed-die path before the mirror walls,
+    test_periodic) and (ii) the image being a translate, not a mirror, of the sphere's mesh, so
+    each face's contact is discretised differently (the three axes of one cell differ by 4-28 %
+    on this coarse mesh, measured). Claims (set before the measurement): both probes relaxed (the
+    stated 2 %) and symmetric (issue 14: 2 %); the bulk response, the sum of the 3x3 block's
+    entries (the stress response to an iso strain, each axis's discretisation averaged), within
+    5 % (3.9 % penalty + 1 %); the cubic averages C11 (mean diagonal) and C12 (mean off-diagonal)
+    within 10 % (the axis-to-axis scatter averaged over three axes). The periodic cell's shear
+    block is not checked here: a frictionless sc lattice resists shear only through its
+    pre-stress (a free-rotation mode; test_elastic_cube_filling_the_periodic_cell_gives_the_
+    continuum_shear_modulus checks G). Measured at the shipped defaults (the periodic cell's nodal
+    master stiffness, compaction.periodic.CONTACT_MASTER_STIFFNESS): walls C = [[354, 66, 72],
+    [66, 264, 56], [71, 55, 318]], periodic [[339, 69, 71], [69, 306, 67], [71, 67, 325]] MPa;
+    bulk 1322 / 1383 (4.6 %), mean diagonal 312 / 323 (3.6 %), mean off-diagonal 64.3 / 68.7
+    (6.8 %); asymmetry 0.42 % / 0.20 %, relaxation 6.5e-7 / 9.3e-7 (before the fix the periodic
+    run blew up in the probe: docs/compaction.md). The frictionless sphere spins up in both cells
+    during the loading (a free rotation, driven by the faceted caps), so the state probed is one
+    of many; the margin of the bulk claim is small (docs/compaction.md)."""
+    _assert_probes_match(_sphere_probe("walls"), _sphere_probe("periodic"))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the mirror-symmetric sphere spins up in the periodic cell: each pole node, "
+                   "pressed into its image's pole vertex, is equally near all the facets around that vertex and the "
+                   "contact takes one of them (tie to the lower index), whose tilted normal gives the sphere a torque "
+                   "(0.85 N mm at a static 1 % squeeze, cap forces ~4 N); the bulk differs by 17 % (docs/compaction.md)")
+def test_mirror_symmetric_sphere_periodic_probe_matches_the_wall_probe():
+    """The same claims as test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe on the
+    mirror-symmetric sphere (an octant meshed and reflected, mesh.primitives.sphere(symmetric=
+    True)): its translate across a cell face is its mirror image, so by symmetry the periodic cell
+    is the wall cell, up to the penalty springs. Measured: walls C = [[362, 87, 86], [87, 374, 87],
+    [86, 87, 362]] MPa (cubic, asymmetry 0.08 %), periodic [[334, 74, 69], [74, 327, 69], [68, 68,
+    303]]: bulk 1620 against 1384 (17 %); the periodic sphere turns from the first increments on
+    (the reason above), the wall cell's does not (a pole on a plane has no facet to choose)."""
+    _assert_probes_match(_sphere_probe("walls", symmetric=True), _sphere_probe("periodic", symmetric=True))
 
 
 def _probe_programme():

@@ -284,3 +284,19 @@ def test_nearby_images_give_the_bits_of_every_image(bcc_packing, monkeypatch):
     assert builds == every.summary["contact.broad_phase_builds"] and builds > 2
     for key in ("Sigma_a", "Sigma_r", "relative_density", "work"):
         assert np.array_equal(nearby.macro[key], every.macro[key]), key
+
+
+@pytest.mark.slow
+def test_one_sphere_pressed_on_its_own_images_keeps_the_energy_balance(sc_packing):
+    """One frictionless elastic sphere (gmsh mesh 0.15) in the periodic cell, iso to 8 % in
+    3e-3 s at the shipped defaults (the moduli test's loading): it rests on its own images, a
+    few loaded nodes on the images' facet edges. Invariant: ETOTAL = ALLKE + ALLIE + ALLVD + ALLCE
+    - ALLWK stays at its start (the work of the cell, F : dH, booked by the periodic term),
+    within 1 % of the work (the solver's warning level). Measured: 0.08 % with the nodal master
+    stiffness (compaction.periodic.CONTACT_MASTER_STIFFNESS); 10 % with the facet rule, whose
+    springs jumped at those edges (docs/compaction.md "The moduli probe")."""
+    spec = CompactionSpec(cell="periodic", steps=[{"path": "iso", "to_strain": 0.08, "duration": 3e-3}],
+                          model="elastic", friction=0.0, history_every=100)
+    s = CompactionTest(spec, packing=sc_packing).run().summary
+    assert s["stopped_by"] == "programme completed"
+    assert s["energy_balance_error"] < 0.01, s["energy_balance_error"]
