@@ -31,7 +31,7 @@ equal facets k_m = k_t). Measured: one frictionless sphere (mesh 0.15) in the pe
 on its image with loaded nodes on master edges; with the facet rule such a node's force jumped
 by 24 % across the edge at every increment (a chatter that the bulk viscosity damped while the
 energy balance drifted by 10 % of the work, and then blew up in the moduli probe); with the nodal
-rule the balance holds to 0.05 % (docs/compaction.md, "The moduli probe").
+rule the balance holds to 0.1 % (docs/compaction.md, "The moduli probe").
 
 With ``stiffness="mass"`` (LS-DYNA SOFT=1, OpenRadioss TYPE24/25) the springs come from the node
 masses and the increment instead::
