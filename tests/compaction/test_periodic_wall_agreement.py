@@ -8,7 +8,16 @@ a wall at twice the contact's penalty scale (mpfem.contact.walls.MIRROR_WALL_SCA
 compaction cell's default). At equal scales (the old defaults, 1 and 1) the wall cell was the
 softer by one interface compliance, 3.7 % of the final stress at height 0.6 (docs/contact.md
 "Walls as mirrors").
+
+With the gmsh ball the periodic image is a translate of the sphere's mesh, not its mirror; the
+mirror-symmetric sphere (mesh.primitives.sphere(symmetric=True)) makes it the mirror. Then the
+wall cell keeps the sphere's symmetry to round-off, but the periodic cell does not: the contact of
+a vertex pressed on its mirror vertex (the poles) picks one of the tied nearest facets and pushes
+along its tilted normal, and the frictionless sphere turns (docs/contact.md "Walls as mirrors",
+"The symmetric sphere").
 """
+
+import math
 
 import numpy as np
 import pytest
@@ -19,7 +28,7 @@ from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR, RigidWall
 from mpfem.material import Elastic
 from mpfem.mesh.core import TetMesh
 from mpfem.mesh.lattice import lattice_packing
-from mpfem.mesh.primitives import box
+from mpfem.mesh.primitives import box, sphere
 from mpfem.solver.model import PartInput, build_model
 
 #: Closed die to height 0.6 x spacing (issue 14): axial Hencky strain ln(1 / 0.6).
@@ -78,19 +87,82 @@ def test_wall_springs_count_in_the_increment_before_their_nodes_touch(tmp_path):
     assert abs(s["energy_balance_error"]) < 0.01
 
 
-def _runs(mesh_size: float, history_every: int) -> dict:
-    packing = lattice_packing("sc", 1, 0.5, 1.0, mesh_size)
+def _runs(mesh_size: float, history_every: int, symmetric: bool = False, cells=("periodic", "walls")) -> dict:
+    packing = lattice_packing("sc", 1, 0.5, 1.0, mesh_size, symmetric=symmetric)
     out = {}
-    for cell in ("periodic", "walls"):
-        spec = CompactionSpec(cell=cell, to_strain=STRAIN_06, friction=0.0, history_every=history_every)
-        out[cell] = CompactionTest(spec, packing=packing).run()
+    for cell in cells:  # "periodic-held": the periodic cell with the particle's rotation held
+        kind = "periodic" if cell.startswith("periodic") else cell
+        spec = CompactionSpec(cell=kind, to_strain=STRAIN_06, friction=0.0, history_every=history_every)
+        out[cell] = (_HeldRotationTest if cell == "periodic-held" else CompactionTest)(spec, packing=packing).run()
     return out
 
 
-def _difference(runs, key: str, start: float) -> float:
+def _rotation(run) -> float:
+    """Rigid rotation (rad) of the particle at the end of a run: the rotation of the polar
+    decomposition of the least-squares linear map from the reference to the current node
+    positions (about their centres)."""
+    X, x = run.result.model.geometry.X, run.result.state.x
+    A = np.linalg.lstsq(X - X.mean(axis=0), x - x.mean(axis=0), rcond=None)[0].T
+    u, _, vt = np.linalg.svd(A)
+    rot = u @ vt
+    return float(math.acos(np.clip(0.5 * (np.trace(rot) - 1.0), -1.0, 1.0)))
+
+
+class _HoldRotation:
+    """Holds a body's rigid rotation at zero (for the measurement below, not a shipped term):
+    after every other force, nodal forces -m_a alpha x r_a (r_a about the mass centre, m_a the
+    solver's lumped masses) with I alpha = T + L / dt, T the torque of the forces and L the
+    angular momentum, I the inertia tensor: no net torque or spin is left, and no net force is
+    added (sum m_a r_a = 0). Its work is booked as ALLWK."""
+
+    name = "hold_rotation"
+    kind = "constraint"
+
+    def bind(self, model) -> None:
+        self.m = model.masses.mass
+        self._work = 0.0
+        self._f = np.zeros_like(model.geometry.X)
+
+    def stable_dt(self, model) -> float:
+        return math.inf
+
+    def apply(self, model, state) -> None:
+        m, r = self.m, state.x - (self.m[:, None] * state.x).sum(axis=0) / self.m.sum()
+        inertia = (m * (r * r).sum(axis=1)).sum() * np.eye(3) - (m[:, None] * r).T @ r
+        torque = np.cross(r, state.force).sum(axis=0)
+        if state.dt > 0.0:
+            torque += np.cross(r, m[:, None] * state.v).sum(axis=0) / state.dt
+            self._work += float(np.sum(self._f * state.v)) * state.dt  # the last increment's work
+        self._f = -m[:, None] * np.cross(np.linalg.solve(inertia, torque), r)
+        state.force += self._f
+
+    def energies(self) -> dict:
+        return {"ALLWK": self._work}
+
+    def record(self) -> dict:
+        return {}
+
+    def summary(self) -> dict:
+        return {}
+
+    def checkpoint_state(self) -> dict:
+        return {"work": self._work, "f": self._f}
+
+    def restore_state(self, saved: dict) -> None:
+        self._work, self._f = float(saved["work"]), np.asarray(saved["f"])
+
+
+class _HeldRotationTest(CompactionTest):
+    """A compaction test whose particle may not turn (the _HoldRotation term appended)."""
+
+    def _probe_terms(self) -> list:
+        return super()._probe_terms() + [_HoldRotation()]
+
+
+def _difference(runs, key: str, start: float, periodic: str = "periodic") -> float:
     """Largest |key periodic - key walls| over the path from axial strain ``start`` on (at the same
     axial strain), over the wall cell's final value."""
-    p, w = runs["periodic"].macro, runs["walls"].macro
+    p, w = runs[periodic].macro, runs["walls"].macro
     e = np.linspace(start, STRAIN_06 - 0.005, 40)
     diff = np.interp(e, p["E_a"], p[key]) - np.interp(e, w["E_a"], w[key])
     return float(np.max(np.abs(diff)) / w[key][-1])
@@ -102,16 +174,93 @@ def test_one_sphere_cells_agree_within_2_percent_at_the_shipped_defaults():
     shipped penalty scales (contact 1, walls at the mirror scale 2): the axial Cauchy stress of
     the two cells agrees within 2 % of the wall cell's final value at every strain from 5 % on.
     Measured 0.9-1.2 % (3.7 % with the walls at 1, the periodic cell stiffer and more so as the
-    load grows). What is left is ringing along the path (the signed difference changes sign;
-    the final stresses agree to 0.03 %) and the meshes: the image meets the sphere's opposite
-    cap, not a mirrored copy, and the mirror rule holds for the facets' average. 2 %: the
-    issue's figure. The lateral stress, 3x smaller, comes from patches that stay small and
-    curved until late, where the mirror rule is not exact (a faceted cap against a faceted cap
-    is ~1.6x a cap against a plane at the same overlap, not 2x): measured 3.7 % of its final
-    value (periodic lower; 7.4 % with the walls at 1, periodic higher), 1.2 % of the axial one;
-    5 % of its own final value."""
+    load grows). What is left is ringing along the path (the signed difference changes sign)
+    and the meshes: the image meets the sphere's opposite cap, not a mirrored copy, and the
+    mirror rule holds for the facets' average. 2 %: the issue's figure. The lateral stress, 3x
+    smaller, comes from patches that stay small and curved until late, where the mirror rule is
+    not exact: measured 3.7 % of its final value at the last session's defaults, 2.3 % at
+    5c3cd55 (1.1 % axial, final 81.7 / 80.7 MPa); 7.4 % with the walls at 1; 5 % of its own
+    final value. Both spheres turn (gmsh's ball is not symmetric): 0.24 rad in the periodic
+    cell, 0.05 rad between the walls, so this agreement does not rest on the cells' symmetry
+    (the symmetric-sphere tests below)."""
     runs = _runs(0.15, 20)
     for cell in runs:
         assert runs[cell].summary["stopped_by"] == "programme completed"
     assert _difference(runs, "Sigma_a", 0.05) < 0.02
     assert _difference(runs, "Sigma_r", 0.05) < 0.05
+
+
+@pytest.mark.xfail(strict=True, reason="the nearest-facet rule picks one of the tied facets at a vertex: "
+                                       "measured 13 % of the normal force sideways (docs/contact.md)")
+def test_a_pole_pressed_on_its_mirror_pole_is_pushed_along_the_mirror_normal():
+    """The mirror-symmetric sphere (mesh 0.15 mm) against its periodic image along z at overlap
+    0.01 mm, which is its mirror image across z = R - d/2: the configuration is invariant under
+    x -> -x and y -> -y about the sphere's axis, so the net contact force on the sphere has no x
+    or y component (symmetry) and no torque. The two-pass contact breaks it: the pole node lies
+    inside the image's pole, equally far from the facets around it, and the nearest-facet rule
+    (ties to the lower index) pushes it along one tilted facet normal; the reaction of the other
+    pass lands on another facet: measured 0.73 N sideways of 5.56 N (13 %), 0.36 N mm of torque,
+    on each of the three axes' poles alike (the seed of the periodic sphere's rotation below).
+    1e-9: round-off of the summed forces, the symmetric case's expectation."""
+    R, d = 0.5, 0.01
+    mesh = sphere(R, 0.15, symmetric=True)
+    image = TetMesh(mesh.points + np.array([0.0, 0.0, 2.0 * R - d]), mesh.tets)
+    mirrored = mesh.points * np.array([1.0, 1.0, -1.0]) + np.array([0.0, 0.0, 2.0 * R - d])
+    assert np.abs(np.sort(image.points, axis=0) - np.sort(mirrored, axis=0)).max() < 1e-12  # image = mirror
+    pair = build_model([PartInput("a", mesh, MAT, "tet4"), PartInput("b", image, MAT, "tet4")])
+    contact = ParticleContact(penalty_scale=COMPACTION_PENALTY_SCALE)
+    contact.bind(pair)
+    state = _Probe(pair.geometry.X)
+    contact.apply(pair, state)
+    n = pair.parts[0].node_stop
+    force = state.force[:n].sum(axis=0)
+    torque = np.cross(pair.geometry.X[:n], state.force[:n]).sum(axis=0)
+    assert force[2] < 0.0
+    assert np.abs(force[:2]).max() < 1e-9 * abs(force[2])
+    assert np.abs(torque).max() < 1e-9 * abs(force[2]) * R
+
+
+@pytest.fixture(scope="module")
+def symmetric_runs():
+    """The mirror-symmetric sphere (mesh 0.15 mm), closed die to height 0.6, shipped defaults:
+    the wall cell, the periodic cell, and the periodic cell with the sphere's rotation held."""
+    return _runs(0.15, 20, symmetric=True, cells=("walls", "periodic", "periodic-held"))
+
+
+@pytest.mark.slow
+def test_symmetric_sphere_cells_agree_within_2_percent_when_the_sphere_does_not_turn(symmetric_runs):
+    """Issue 14 with the mirror-symmetric sphere: the wall cell keeps the sphere's mirror symmetry
+    by itself (rotation measured 0 to 1e-6 rad: the walls push along their normals), and so does
+    the periodic cell when its rigid rotation is held (_HoldRotation; symmetry forbids the
+    rotation, the periodic contact's tie breaks it, see the xfail above). Then the axial and the
+    lateral Cauchy stress of the two cells agree within 2 % of the wall cell's final value at every
+    strain from 5 % on: measured 0.51 % (Σ_a) and 0.93 % (Σ_r). What is left is the wall
+    against the two-pass contact on facets (docs/contact.md: per face 0.74-1.03 of the wall's
+    force along the path) and ringing. 2 %: the issue's figure. Rotations: the wall cell's 1e-6
+    rad (round-off; measured 0), the held periodic cell's 5e-3 rad (measured 7e-4; the free one
+    turns 0.15 rad). The energy balance is asserted on the wall cell only: the periodic cell
+    drifts by 1.6 % (free) and 2.9 % (held) of its largest energy here, the periodic contact's
+    open question (pinc, issue 14), not the hold's (its power -alpha . L vanishes with L)."""
+    runs = symmetric_runs
+    for cell in runs:
+        assert runs[cell].summary["stopped_by"] == "programme completed"
+    # ETOTAL drift over the run's largest energy: 1 %, the suite's bound for contact runs
+    assert abs(runs["walls"].summary["energy_balance_error"]) < 0.01
+    assert _rotation(runs["walls"]) < 1e-6
+    assert _rotation(runs["periodic-held"]) < 5e-3
+    assert _difference(runs, "Sigma_a", 0.05, "periodic-held") < 0.02
+    assert _difference(runs, "Sigma_r", 0.05, "periodic-held") < 0.02
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the periodic cell's sphere turns (0.15 rad by height 0.6): lateral stress "
+                                       "6.2 %, axial 2.2 % (docs/contact.md)")
+def test_symmetric_sphere_cells_agree_within_2_percent_at_the_shipped_defaults(symmetric_runs):
+    """Issue 14's claim with the mirror-symmetric sphere and nothing held: the periodic cell's
+    frictionless sphere turns (0.011 rad at 2 % strain; 0.15 rad at the end here, 0.27 rad with
+    history_every 50: the turn grows from the contact's asymmetry and its course is chaotic)
+    while the wall cell's does not, and the cells then differ by 2.2 % (Σ_a) and 6.2 % (Σ_r) of
+    the final values. Tolerance 2 %, the issue's."""
+    runs = symmetric_runs
+    assert _difference(runs, "Sigma_a", 0.05) < 0.02
+    assert _difference(runs, "Sigma_r", 0.05) < 0.02
