@@ -73,6 +73,7 @@ def lattice_packing(kind: str, cells: int, radius: float, spacing: float, mesh_s
     ball = sphere(radius, size, symmetric=symmetric)
     particles = [Particle.from_mesh(k, ball.translated(c)) for k, c in enumerate(centres)]
     L = cells * spacing
+    mirrored = ", mirror-symmetric" if symmetric else ""
     return Packing(np.zeros(3), np.full(3, L), particles,
                    source=f"{kind} lattice, {cells}^3 unit cells of {spacing} mm, spheres of {radius} mm, "
-                          f"mesh size {size} mm{', mirror-symmetric' if symmetric else ''} (mpfem packing --lattice)", periodic=True)
+                          f"mesh size {size} mm{mirrored} (mpfem packing --lattice)", periodic=True)
