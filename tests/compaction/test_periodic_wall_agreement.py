@@ -13,8 +13,8 @@ With the gmsh ball the periodic image is a translate of the sphere's mesh, not i
 mirror-symmetric sphere (mesh.primitives.sphere(symmetric=True)) makes it the mirror. Then the
 wall cell keeps the sphere's symmetry to round-off, but the periodic cell does not: the contact of
 a vertex pressed on its mirror vertex (the poles) picks one of the tied nearest facets and pushes
-along its tilted normal, and the frictionless sphere turns (docs/contact.md "Walls as mirrors",
-"The symmetric sphere").
+along its tilted normal, and the frictionless sphere turns, an instability of the periodic
+self-contact (docs/contact.md "Walls as mirrors", "The mirror-symmetric sphere").
 """
 
 import math
@@ -200,7 +200,8 @@ def test_a_pole_pressed_on_its_mirror_pole_is_pushed_along_the_mirror_normal():
     inside the image's pole, equally far from the facets around it, and the nearest-facet rule
     (ties to the lower index) pushes it along one tilted facet normal; the reaction of the other
     pass lands on another facet: measured 0.73 N sideways of 5.56 N (13 %), 0.36 N mm of torque,
-    on each of the three axes' poles alike (the seed of the periodic sphere's rotation below).
+    on each of the three axes' poles alike: a seed of the periodic sphere's turn below, not its
+    cause (with a tie-symmetric nearest facet the sphere still turns: docs/contact.md).
     1e-9: round-off of the summed forces, the symmetric case's expectation."""
     R, d = 0.5, 0.01
     mesh = sphere(R, 0.15, symmetric=True)
@@ -232,7 +233,8 @@ def test_symmetric_sphere_cells_agree_within_2_percent_when_the_sphere_does_not_
     """Issue 14 with the mirror-symmetric sphere: the wall cell keeps the sphere's mirror symmetry
     by itself (rotation measured 0 to 1e-6 rad: the walls push along their normals), and so does
     the periodic cell when its rigid rotation is held (_HoldRotation; symmetry forbids the
-    rotation, the periodic contact's tie breaks it, see the xfail above). Then the axial and the
+    rotation, but the periodic self-contact is unstable to it and the tie at the poles, the
+    xfail above, seeds it). Then the axial and the
     lateral Cauchy stress of the two cells agree within 2 % of the wall cell's final value at every
     strain from 5 % on: measured 0.51 % (Σ_a) and 0.93 % (Σ_r). What is left is the wall
     against the two-pass contact on facets (docs/contact.md: per face 0.74-1.03 of the wall's
