@@ -107,10 +107,17 @@ def test_quality_comparable_to_the_gmsh_ball(pair):
     assert q.max_aspect_ratio < 1.15 * g.max_aspect_ratio
 
 
-def test_centre_offset_and_refinement_points_refused():
+def test_centre_offset_surface_refinement_and_refinement_points_refused():
     mesh = sphere(R, 0.25, center=(1.0, 2.0, 3.0), symmetric=True)
     p = mesh.points - np.array([1.0, 2.0, 3.0])
     assert np.abs(_sorted(p) - _sorted(-p + 0.0)).max() < 1e-12
+    # surface refinement acts on the spherical face only (measured 5 288 tets against 616 at 0.2)
+    fine = sphere(R, 0.2, surface_size=0.08, symmetric=True)
+    assert fine.n_tets > 4 * sphere(R, 0.2, symmetric=True).n_tets
+    for axis in range(3):
+        m = fine.points.copy()
+        m[:, axis] *= -1.0
+        assert np.abs(_sorted(fine.points) - _sorted(m + 0.0)).max() < 1e-12
     with pytest.raises(InputError, match="refine_at"):
         sphere(R, 0.25, refine_at=[(0.0, 0.0, R, 0.05, 0.2)], symmetric=True)
 
