@@ -166,7 +166,8 @@ def test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe():
 @pytest.mark.xfail(strict=True, reason="the mirror-symmetric sphere spins up in the periodic cell: each pole node, "
                    "pressed into its image's pole vertex, is equally near all the facets around that vertex and the "
                    "contact takes one of them (tie to the lower index), whose tilted normal gives the sphere a torque "
-                   "(0.85 N mm at a static 1 % squeeze, cap forces ~4 N); the bulk differs by 17 % (docs/compaction.md)")
+                   "(0.85 N mm at a static 1 % squeeze, cap forces ~4 N), and the self-contact is unstable to the turn "
+                   "(docs/contact.md); the bulk differs by 17 % (docs/compaction.md)")
 def test_mirror_symmetric_sphere_periodic_probe_matches_the_wall_probe():
     """The same claims as test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe on the
     mirror-symmetric sphere (an octant meshed and reflected, mesh.primitives.sphere(symmetric=
