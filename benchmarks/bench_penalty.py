@@ -20,11 +20,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import time
 
 import numpy as np
 
 from mpfem.compaction.cell import DEFAULT_TARGET_DT
+from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR
 
 #: The reference run's target increment is this fraction of the default target...
 REFERENCE_DT_FRACTION = 0.25
@@ -42,24 +44,44 @@ RUNS = {
     "reference": {"stiffness": "mass", "target_dt": REFERENCE_DT_FRACTION * DEFAULT_TARGET_DT,
                   "scale": REFERENCE_STIFFER},
     "selective": {"stiffness": "geometric", "contact_mass_scaling": True},
-    "selective_f3": {"stiffness": "geometric", "contact_mass_scaling": True, "scale": 3.0},
-    "selective_f10": {"stiffness": "geometric", "contact_mass_scaling": True, "scale": REFERENCE_STIFFER},
-    "reference_geometric": {"stiffness": "geometric", "target_dt": REFERENCE_DT_FRACTION * DEFAULT_TARGET_DT,
-                            "scale": REFERENCE_STIFFER},
 }
+#: Runs named by pattern: ``selective_fF`` (contact-aware selective mass scaling at contact scale F),
+#: ``geometric_fF`` (the same springs without it: they cut the increment), ``reference_fF`` (the
+#: geometric springs at scale F, target REFERENCE_DT_FRACTION of the default, no selective: the
+#: accuracy check of a run at scale F / REFERENCE_STIFFER); any of them with ``_dtT`` (a target
+#: increment T s instead). Walls follow the mirror rule (MIRROR_WALL_SCALE_FACTOR x F).
+PATTERN = re.compile(r"^(selective|geometric|reference)(?:_f([0-9.]+))?(?:_dt([0-9.eE+-]+))?$")
+
+
+def options(name: str) -> dict:
+    """The CompactionSpec options of run ``name`` (RUNS or PATTERN)."""
+    if name in RUNS:
+        return RUNS[name]
+    match = PATTERN.match(name)
+    if match is None:
+        raise SystemExit(f"unknown run {name!r}: one of {sorted(RUNS)} or {PATTERN.pattern}")
+    kind, scale, dt = match.groups()
+    opts = {"stiffness": "geometric", "contact_mass_scaling": kind == "selective"}
+    if scale is not None:
+        opts["scale"] = float(scale)
+    if kind == "reference":
+        opts["target_dt"] = REFERENCE_DT_FRACTION * DEFAULT_TARGET_DT
+    if dt is not None:
+        opts["target_dt"] = float(dt)
+    return opts
 
 
 def run(name: str, to_density: float, threads: int | None) -> dict:
     from mpfem.compaction import CompactionSpec, CompactionTest
 
-    opts = RUNS[name]
+    opts = options(name)
     kw = {"stiffness": opts["stiffness"]}
     if "target_dt" in opts:
         kw["mass_scaling"] = {"target_dt": opts["target_dt"]}
-    if "scale" in opts:
-        kw["contact_penalty_scale"] = kw["wall_penalty_scale"] = opts["scale"]
-    if opts.get("contact_mass_scaling"):
-        kw["contact_mass_scaling"] = True
+    if "scale" in opts:  # the walls follow the mirror rule (compaction.cell), as the shipped defaults do
+        kw["contact_penalty_scale"] = opts["scale"]
+        kw["wall_penalty_scale"] = MIRROR_WALL_SCALE_FACTOR * opts["scale"]
+    kw["contact_mass_scaling"] = bool(opts.get("contact_mass_scaling"))
     spec = CompactionSpec(to_density=to_density, threads=threads, **kw)
     t0, c0 = time.perf_counter(), time.process_time()
     result = CompactionTest(spec).run()
@@ -122,6 +144,8 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--save-reference", help="write the reference run's row to this JSON file")
     ap.add_argument("--reference", help="read the reference row from this JSON file (not run again)")
+    ap.add_argument("--against", help="the run (or --reference row) the others are compared with "
+                    "(default: the first whose name starts with 'reference')")
     ap.add_argument("--overhead-steps", type=int, help="only time the selective term's share over N steps")
     args = ap.parse_args()
     if args.overhead_steps:
@@ -131,7 +155,8 @@ def main() -> None:
     if args.reference:
         with open(args.reference) as f:
             rows.append(json.load(f))
-    ref = next((r for r in rows if r["run"].startswith("reference")), None)
+    ref = next((r for r in rows if r["run"] == args.against), None) if args.against else \
+        next((r for r in rows if r["run"].startswith("reference")), None)
     if args.save_reference and ref is not None:
         with open(args.save_reference, "w") as f:
             json.dump(ref, f, indent=1)

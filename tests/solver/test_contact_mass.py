@@ -60,8 +60,9 @@ def test_increment_is_the_target_while_in_contact(runs):
     active = np.asarray(result.history["terms"]["contact"]["active_pairs"])
     assert force.max() > 0.0 and active.max() > 0
     np.testing.assert_allclose(dt, TARGET_DT, rtol=1e-12)
-    # the springs' bound with the added masses is the target itself (the masses are sized for it)
-    assert result.summary["penalty_increment"] == pytest.approx(TARGET_DT, rel=1e-9)
+    # the springs' bound with the added masses is at or above the target (the masses are sized
+    # for it, or heavier where the springs' own frequency SPRING_OMEGA_DT asks for more)
+    assert result.summary["penalty_increment"] >= TARGET_DT * (1 - 1e-9)
 
 
 def test_added_mass_only_on_contact_nodes(runs):
@@ -130,11 +131,12 @@ def test_adding_mass_keeps_momentum_and_books_the_kinetic_energy():
     force = rng.standard_normal((n, 3)) * 1e-2
     k_row = np.where(rng.uniform(size=n) < 0.5, rng.uniform(0.0, 5e3, n), 0.0)
     row0 = mass0 * (2.0 / 5e-8) ** 2
-    half_dt, omega2_max = 2.5e-8, (2.0 * 0.9 / 5e-8) ** 2
+    half_dt, omega2_max, omega2_spring = 2.5e-8, (2.0 * 0.9 / 5e-8) ** 2, (0.9 / 5e-8) ** 2
     p_half, p_on = (mass[:, None] * v).sum(0), (mass[:, None] * v + half_dt * force).sum(0)
     ke0 = solver_kernels.on_step_kinetic_energy(mass, v, force, inv_mass, half_dt)
+    k_row0 = k_row.copy()  # grow_masses clears it
     d_energy, added, new_nodes, omega2 = grow_masses(k_row, row0, mass0, mass, inv_mass, v, force, half_dt,
-                                                     omega2_max)
+                                                     omega2_max, omega2_spring)
     ke1 = solver_kernels.on_step_kinetic_energy(mass, v, force, inv_mass, half_dt)
     scale = np.abs(mass[:, None] * v).sum(0)
     assert new_nodes > 0 and added == pytest.approx((mass - mass0).sum(), rel=1e-12)
@@ -142,6 +144,8 @@ def test_adding_mass_keeps_momentum_and_books_the_kinetic_energy():
     np.testing.assert_allclose((mass[:, None] * v + half_dt * force).sum(0), p_on, rtol=0, atol=1e-14 * scale.max())
     assert d_energy < 0.0 and d_energy == pytest.approx(ke1 - ke0, rel=1e-9)
     assert omega2 <= omega2_max * (1 + 1e-12)  # every node with springs within the target's frequency
+    springs = k_row0 > 0.0  # and on its springs alone within omega2_spring
+    assert np.all(k_row0[springs] / mass[springs] <= omega2_spring * (1 + 1e-12))
 
 
 def test_resume_gives_the_same_bits(tmp_path):
@@ -173,3 +177,53 @@ def test_option_is_checked():
         mpfem.Scene.from_dict(scene)
     with pytest.raises(InputError, match="solver.contact_mass_scaling"):
         CompactionSpec(cell="periodic", contact_mass_scaling=True)
+
+
+#: An elastic block thrown at a fixed wall through stiff geometric springs (scale 30, so that with
+#: the selective masses every touching node is sized by its spring, not by its elements), without
+#: bulk viscosity or friction: nothing dissipates, so ETOTAL (the accretion's kinetic-energy loss
+#: booked as the term's ALLWK) must stay at its initial value through the impact and rebound.
+IMPACT_SPEED = 2000.0  # mm/s, toward the wall
+IMPACT = {
+    "material": {"mcc": {"model": "elastic", "E": 1500.0, "nu": 0.35, "density": 1.48e-9}},
+    "part": [{"name": "block", "material": "mcc", "velocity": [0.0, 0.0, -IMPACT_SPEED],
+              "box": {"lengths": [1.0, 1.0, 0.5], "origin": [-0.5, -0.5, 0.01], "divisions": [4, 4, 2]}}],
+    "wall": [{"name": "bottom", "point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0], "penalty_scale": 30.0}],
+    "solver": {"duration": 3.0e-5, "mass_scaling": {"target_dt": TARGET_DT}, "contact_mass_scaling": True,
+               "bulk_viscosity": [0.0, 0.0]},
+    "output": {"history_every": 5},
+}
+
+
+def _impact_energy_gain(monkeypatch, spring_omega_dt=None):
+    import mpfem.solver.contact_mass as contact_mass
+
+    if spring_omega_dt is not None:
+        monkeypatch.setattr(contact_mass, "SPRING_OMEGA_DT", spring_omega_dt)
+    result = mpfem.run(copy.deepcopy(IMPACT))
+    E = result.history["energy"]
+    ke0 = 0.5 * mass_of(IMPACT) * IMPACT_SPEED ** 2
+    force = np.abs(np.asarray(result.history["walls"]["bottom"]["force"])[:, 2])
+    return (np.max(E["ETOTAL"]) - E["ETOTAL"][0]) / ke0, force
+
+
+def mass_of(scene):
+    return float(mpfem.Scene.from_dict(copy.deepcopy(scene)).build_model().masses.mass.sum())
+
+
+def test_impact_through_stiff_springs_creates_no_energy(monkeypatch):
+    """The f = 10 blow-up of the compaction cell (docs/contact.md): sized only for stability
+    (omega dt = 2 safety = 1.8 at every touching node) a penalty impact integrated by central
+    differences returns more energy than it took (a one-node oscillator's mean restitution at
+    omega dt 1.8 is 1.35 over the entry phase, exact 1 at omega dt -> 0). With the springs'
+    own frequency held at SPRING_OMEGA_DT the block rebounds without gaining energy. Measured:
+    the largest ETOTAL gain over the impact energy (the block's initial kinetic energy, with its
+    mass-scaled mass) is 0.51 % with the shipped rule and 29 % sized for stability only (10 %
+    without selective mass scaling, where the springs cut the increment and the stiffest node
+    sits at omega dt = 1.8); asserted below 1 % (the solver's energy warning, ENERGY_ERROR_WARNING)
+    and above 5 % (the premise: the check sees the effect)."""
+    gain, force = _impact_energy_gain(monkeypatch)
+    assert force.max() > 0.0 and force[-1] == 0.0  # it hit the wall and left it
+    gain_stability_only, _ = _impact_energy_gain(monkeypatch, spring_omega_dt=1.8)
+    assert gain < 0.01
+    assert gain_stability_only > 0.05

@@ -13,16 +13,31 @@ the model's own mass scaling), m_a its current mass. The increment the solver ta
 dt = min(safety * dt_stable, dt_target), so the springs leave the target alone when
 omega_a <= omega_max = 2 safety / dt_target; each node with springs gets the mass
 
-    m_a = max(m_a, (R_a + k_a) / omega_max^2)     (t; never less than m0_a)
+    m_a = max(m_a, (R_a + k_a) / omega_max^2, k_a / omega_s^2)     (t; never less than m0_a)
 
+with omega_s = SPRING_OMEGA_DT / dt_target the highest frequency of a node on its springs alone,
 at every step (``apply``, after the other terms), before the kick. dt_target is the model's
 mass-scaling target (``model.masses.target_dt``) or, without one, safety times the smallest
 element increment (then contact never cuts the elements' increment).
 
+Why omega_s (the f = 10 blow-up): sized by the stability bound alone, a node whose springs are
+much stiffer than its elements (k_a >> R_a: every contact node at a stiff penalty) sits at
+omega dt = 2 safety = 1.8 on its springs. The increment is then stable, but a contact that opens
+and closes within a few increments (an impact, chatter at a contact's rim) is integrated with a
+large restitution error: a one-node oscillator k, m entering a unilateral spring at speed v
+leaves it, by central differences, at e v with e over the entry phase 0.45-2.24 (mean 1.35) at
+omega dt 1.8, 0.90-1.11 (mean 1.006) at 0.9, 0.98-1.03 (mean 1.000) at 0.6. Each impact gains
+energy on average, and the compaction cell at contact scale 10 (walls 20) gained 40 % of the
+wall work in its first 100 steps of contact and stopped on its energy check at rho 0.457
+(tests/solver/test_contact_mass.py ``test_impact_through_stiff_springs_creates_no_energy``: a
+block thrown at a wall gains 29 % of its energy sized for stability only, 0.5 % with omega_s).
+
 Which springs count (contact awareness): particle contact's rows (``penalty_springs`` of a term
 with ``springs_changed``: the pair slots within its broad-phase skin, acting now or about to);
-a wall's spring on a node only while the node's gap (``gap``, mm, the wall's own at this step)
-is below ``WALL_SKIN_FRACTION`` of the median surface edge, the broad phase's skin. A node away
+a wall's (plane, cylinder, symmetry plane) spring on a node only while the node's gap (``gap``,
+mm, the wall's own at this step) is below ``WALL_SKIN_FRACTION`` of the median surface edge, the
+broad phase's skin; not the walls' own, wider reach (WALL_SPRING_REACH_EDGES, contact.walls),
+which would make heavy the nodes a median edge from a wall that never touch it. A node away
 from every wall and particle carries no spring and keeps its mass. Since the sum is taken every
 step and a node cannot cross the skin in one increment (a wall's travel per increment is bounded
 by ``increment_bound``), every node whose spring acts at a kick has its mass by then.
@@ -63,6 +78,12 @@ from mpfem.solver._kernels import add_springs
 #: surface edge: the broad phase's default skin fraction, so walls and particles count the nodes
 #: about to touch alike (a node moves far less than this in one increment).
 WALL_SKIN_FRACTION = DEFAULT_SKIN_FRACTION
+#: A node's springs alone (its row k_a over its mass) oscillate at most at this omega dt_target:
+#: a penalty contact that opens and closes within a few increments (an impact, chatter) is
+#: integrated by central differences with a restitution error that grows steeply with omega dt
+#: (module docstring), and sized only for stability every contact node would sit at omega dt =
+#: 2 safety = 1.8, where an impact returns on average 1.35x its velocity.
+SPRING_OMEGA_DT = 0.9
 
 
 @nb.njit(cache=True)
@@ -75,10 +96,11 @@ def add_near_springs(nodes, k, gap, skin, k_row):
 
 
 @nb.njit(cache=True)
-def grow_masses(k_row, row0, mass0, mass, inv_mass, v, force, half_dt, omega2_max):
+def grow_masses(k_row, row0, mass0, mass, inv_mass, v, force, half_dt, omega2_max, omega2_spring):
     """Masses for the springs in ``k_row`` (module docstring), momentum kept; clears k_row.
 
-    For every node with k_row > 0: m_req = (row0 + k_row) / omega2_max; where m_req > m, the
+    For every node with k_row > 0: m_req = max((row0 + k_row) / omega2_max, k_row / omega2_spring)
+    (1/s^2 both); where m_req > m, the
     on-step momentum p = m v + half_dt f is kept (v <- v m / m_req), the kinetic energy change
     dE = |p|^2 (1/m_req - 1/m) / 2 is summed, m <- m_req. Returns (dE mJ, mass added t, nodes
     made heavier for the first time, largest (row0 + k_row) / m over the nodes with springs,
@@ -92,7 +114,7 @@ def grow_masses(k_row, row0, mass0, mass, inv_mass, v, force, half_dt, omega2_ma
         if k <= 0.0:
             continue
         k_row[a] = 0.0
-        need = (row0[a] + k) / omega2_max
+        need = max((row0[a] + k) / omega2_max, k / omega2_spring)
         m = mass[a]
         if need > m:
             p2 = 0.0
@@ -128,7 +150,8 @@ class ContactMassScaling(CheckpointedTerm):
     top_level_summary = True
     CHECKPOINT_STATE = ("mass", "inv_mass", "_work", "_added", "_nodes", "_omega2")
 
-    def __init__(self, terms, dt_safety: float):
+    def __init__(self, terms, dt_safety: float, spring_omega_dt: float | None = None):
+        self.spring_omega_dt = SPRING_OMEGA_DT if spring_omega_dt is None else float(spring_omega_dt)
         self.terms = [t for t in terms if hasattr(t, "penalty_springs")]
         self.others = [t for t in terms if not hasattr(t, "penalty_springs")]
         self.dt_safety = float(dt_safety)
@@ -144,6 +167,7 @@ class ContactMassScaling(CheckpointedTerm):
             target = self.dt_safety * float(model.element_stable_increments().min())
         self.target_dt = float(target)
         self.omega2_max = (2.0 * self.dt_safety / self.target_dt) ** 2
+        self.omega2_spring = (self.spring_omega_dt / self.target_dt) ** 2
         self.skin = WALL_SKIN_FRACTION * median_surface_edge(model)
         self.k_row = np.zeros(model.n_nodes)
         self._work = self._added = 0.0
@@ -155,13 +179,13 @@ class ContactMassScaling(CheckpointedTerm):
         for term in self.terms:
             nodes, k = term.penalty_springs(model)
             gap = getattr(term, "gap", None)
-            if not hasattr(term, "springs_changed") and gap is not None and gap.shape == nodes.shape:
+            if gap is not None and gap.shape == nodes.shape:  # a wall: its springs within the skin
                 add_near_springs(nodes, k, gap, self.skin, k_row)
             else:  # particle contact (rows of its skin's slots), or a term whose contact is unknown
                 add_springs(k_row, nodes, k)
         d_energy, added, new_nodes, self._omega2 = grow_masses(
             k_row, self.row0, self.mass0, self.mass, self.inv_mass, state.v, state.force, 0.5 * state.dt,
-            self.omega2_max)
+            self.omega2_max, self.omega2_spring)
         self._work += d_energy
         self._added += added
         self._nodes += new_nodes
