@@ -73,6 +73,7 @@ def options(name: str) -> dict:
 
 def run(name: str, to_density: float, threads: int | None) -> dict:
     from mpfem.compaction import CompactionSpec, CompactionTest
+    from mpfem.solver import contact_mass
 
     opts = options(name)
     kw = {"stiffness": opts["stiffness"]}
@@ -99,6 +100,7 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
             "overlap_volume_fraction_max": s.get("overlap_volume_fraction_max"),
             "max_ke_ie_ratio": s.get("max_ke_ie_ratio"), "energy_balance_error": s.get("energy_balance_error"),
             "increment_limited_by": s.get("increment_limited_by"), "sigma_a_MPa": curve,
+            "spring_omega_dt": contact_mass.SPRING_OMEGA_DT if spec.contact_mass_scaling else None,
             "contact_added_mass_max": s.get("contact_added_mass_max"),
             "contact_added_mass_final": s.get("contact_added_mass_final"), "contact_added_mass_at": added_at}
 
@@ -144,10 +146,16 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--save-reference", help="write the reference run's row to this JSON file")
     ap.add_argument("--reference", help="read the reference row from this JSON file (not run again)")
+    ap.add_argument("--spring-omega-dt", type=float,
+                    help="the selective runs' SPRING_OMEGA_DT (solver.contact_mass; default: the shipped one)")
     ap.add_argument("--against", help="the run (or --reference row) the others are compared with "
                     "(default: the first whose name starts with 'reference')")
     ap.add_argument("--overhead-steps", type=int, help="only time the selective term's share over N steps")
     args = ap.parse_args()
+    if args.spring_omega_dt is not None:
+        from mpfem.solver import contact_mass
+
+        contact_mass.SPRING_OMEGA_DT = args.spring_omega_dt
     if args.overhead_steps:
         print(json.dumps(overhead(args.overhead_steps, args.threads)))
         return

@@ -13,10 +13,10 @@ the model's own mass scaling), m_a its current mass. The increment the solver ta
 dt = min(safety * dt_stable, dt_target), so the springs leave the target alone when
 omega_a <= omega_max = 2 safety / dt_target; each node with springs gets the mass
 
-    m_a = max(m_a, (R_a + k_a) / omega_max^2, k_a / omega_s^2)     (t; never less than m0_a)
+    m_a = max(m_a, (R_a + k_a) / omega_max^2, w_a / omega_s^2)     (t; never less than m0_a)
 
-with omega_s = SPRING_OMEGA_DT / dt_target the highest frequency of a node on its springs alone,
-at every step (``apply``, after the other terms), before the kick. dt_target is the model's
+with w_a (N/mm) the walls' part of k_a and omega_s = SPRING_OMEGA_DT / dt_target the highest
+frequency of a node on its wall springs alone, at every step (``apply``, after the other terms), before the kick. dt_target is the model's
 mass-scaling target (``model.masses.target_dt``) or, without one, safety times the smallest
 element increment (then contact never cuts the elements' increment).
 
@@ -31,6 +31,10 @@ energy on average, and the compaction cell at contact scale 10 (walls 20) gained
 wall work in its first 100 steps of contact and stopped on its energy check at rho 0.457
 (tests/solver/test_contact_mass.py ``test_impact_through_stiff_springs_creates_no_energy``: a
 block thrown at a wall gains 29 % of its energy sized for stability only, 0.5 % with omega_s).
+The cap is on the walls' springs: the blow-up was at the moving wall, which meets the packing at
+the loading speed; capping the particle pairs' rows too (Gershgorin rows, 2.5 k per pair) gave
+the same compaction curve within 1-10 % (the most at rho 0.6) with 28.5x the model's mass added
+instead of 11.9x and ALLKE/ALLIE 8.9 % instead of 4.9 % (docs/performance.md).
 
 Which springs count (contact awareness): particle contact's rows (``penalty_springs`` of a term
 with ``springs_changed``: the pair slots within its broad-phase skin, acting now or about to);
@@ -96,10 +100,11 @@ def add_near_springs(nodes, k, gap, skin, k_row):
 
 
 @nb.njit(cache=True)
-def grow_masses(k_row, row0, mass0, mass, inv_mass, v, force, half_dt, omega2_max, omega2_spring):
-    """Masses for the springs in ``k_row`` (module docstring), momentum kept; clears k_row.
+def grow_masses(k_row, k_wall, row0, mass0, mass, inv_mass, v, force, half_dt, omega2_max, omega2_spring):
+    """Masses for the springs in ``k_row`` (module docstring), momentum kept; clears k_row and
+    k_wall (the walls' part of k_row, N/mm, whose own frequency is held at omega2_spring).
 
-    For every node with k_row > 0: m_req = max((row0 + k_row) / omega2_max, k_row / omega2_spring)
+    For every node with k_row > 0: m_req = max((row0 + k_row) / omega2_max, k_wall / omega2_spring)
     (1/s^2 both); where m_req > m, the
     on-step momentum p = m v + half_dt f is kept (v <- v m / m_req), the kinetic energy change
     dE = |p|^2 (1/m_req - 1/m) / 2 is summed, m <- m_req. Returns (dE mJ, mass added t, nodes
@@ -114,7 +119,8 @@ def grow_masses(k_row, row0, mass0, mass, inv_mass, v, force, half_dt, omega2_ma
         if k <= 0.0:
             continue
         k_row[a] = 0.0
-        need = max((row0[a] + k) / omega2_max, k / omega2_spring)
+        need = max((row0[a] + k) / omega2_max, k_wall[a] / omega2_spring)
+        k_wall[a] = 0.0
         m = mass[a]
         if need > m:
             p2 = 0.0
@@ -170,6 +176,7 @@ class ContactMassScaling(CheckpointedTerm):
         self.omega2_spring = (self.spring_omega_dt / self.target_dt) ** 2
         self.skin = WALL_SKIN_FRACTION * median_surface_edge(model)
         self.k_row = np.zeros(model.n_nodes)
+        self.k_wall = np.zeros(model.n_nodes)
         self._work = self._added = 0.0
         self._nodes = 0
         self._omega2 = 0.0
@@ -181,10 +188,11 @@ class ContactMassScaling(CheckpointedTerm):
             gap = getattr(term, "gap", None)
             if gap is not None and gap.shape == nodes.shape:  # a wall: its springs within the skin
                 add_near_springs(nodes, k, gap, self.skin, k_row)
+                add_near_springs(nodes, k, gap, self.skin, self.k_wall)
             else:  # particle contact (rows of its skin's slots), or a term whose contact is unknown
                 add_springs(k_row, nodes, k)
         d_energy, added, new_nodes, self._omega2 = grow_masses(
-            k_row, self.row0, self.mass0, self.mass, self.inv_mass, state.v, state.force, 0.5 * state.dt,
+            k_row, self.k_wall, self.row0, self.mass0, self.mass, self.inv_mass, state.v, state.force, 0.5 * state.dt,
             self.omega2_max, self.omega2_spring)
         self._work += d_energy
         self._added += added
