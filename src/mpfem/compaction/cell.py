@@ -54,7 +54,21 @@ DEFAULT_TARGET_DT = 2.0e-7
 #: pressures moderate (< 3 sigma_y), so scale 1 keeps penetrations below ~2 % of the local
 #: element size (p h / (3 K)) while the springs cut the stable increment only by ~2x instead of
 #: ~6x at the Hertz-accurate scale 10 (measured on the default packing).
+#: Kept at 1, with selective mass scaling off (COMPACTION_CONTACT_MASS_SCALING) and the 2e-7 s
+#: target, after issue 15's search for contact that does not cut the increment (mirror walls,
+#: ``python benchmarks/bench_penalty.py --runs geometric,selective_f10,selective_f10_dt1e-7,
+#: selective_f10_dt5e-8 --json``, docs/performance.md): stiffer springs with selective mass
+#: scaling run at the target but need heavy contact zones (the walls' springs held at
+#: omega dt 0.9, solver.contact_mass), and the heavy zones make the curve inertial. At f = 10
+#: the target 2e-7 s gives 4 716 steps with 11.9x the model's mass added and ALLKE/ALLIE 4.9 %
+#: (the 1 % criterion fails), Sigma_a 2.8 / 9.0 / 3.6 / 4.2 % above the same springs at 5e-8 s
+#: (rho 0.6 / 0.7 / 0.8 / 0.85); at 1e-7 s 9 431 steps, ALLKE/ALLIE 1.6 %, 2.6 % above. The
+#: default (12 387 steps at 8.5e-8 s, penetration 11.6 um, overlap 0.43 %, ALLKE/ALLIE 0.76 %)
+#: is 4-9 % below f = 10 at 5e-8 s (9.0 % at 0.85): no setting met the 2 % check at fewer steps.
 COMPACTION_PENALTY_SCALE = 1.0
+#: Contact-aware selective mass scaling (solver.contact_mass) in compaction: off by default (the
+#: measurements above); ``contact_mass_scaling = true`` runs the job at its target increment.
+COMPACTION_CONTACT_MASS_SCALING = False
 #: The cell's walls stand for the packing's mirror images (symmetry planes): their scale is the
 #: one that gives a node the spring of contact at COMPACTION_PENALTY_SCALE against its mirror
 #: image (mpfem.contact.walls.MIRROR_WALL_SCALE_FACTOR), so that one sphere in the walls and in
@@ -95,7 +109,7 @@ class CompactionSpec:
     stiffness: str = "geometric"
     #: mass added to the nodes in contact so that the springs keep the target increment
     #: (solver.contact_mass; walls and die cells)
-    contact_mass_scaling: bool = False
+    contact_mass_scaling: bool = COMPACTION_CONTACT_MASS_SCALING
     element: str = "tet4-anp"
     mass_scaling: dict | None = field(default_factory=lambda: {"target_dt": DEFAULT_TARGET_DT})
     dt_safety: float = 0.9
