@@ -4,12 +4,14 @@ the stress-density curve against a reference run (4x smaller target increment, 1
 springs than the mass-based run).
 
     python benchmarks/bench_penalty.py [--to-density 0.85] [--runs geometric,mass,reference] [--json]
-    python benchmarks/bench_penalty.py --runs geometric,selective,reference_geometric [--save-reference F]
+    python benchmarks/bench_penalty.py --runs geometric,selective_f10,selective_f10_dt5e-8 [--save-reference F]
+    python benchmarks/bench_penalty.py --assembled-check 415 --scale 10 --spring-omega-dt 1.8
 
 ``selective``: the geometric default springs with contact-aware selective mass scaling
-(``contact_mass_scaling``), at the target increment; its accuracy check ``reference_geometric``
-is the geometric springs 10x stiffer (f = 10) at a 4x smaller target, without selective mass
-scaling (the springs then cut its increment further). ``--save-reference F`` writes the
+(``contact_mass_scaling``), at the target increment; the named runs (PATTERN) vary the contact
+scale and the target; the accuracy check of a run at scale f is ``reference_f{10 f}``, the
+geometric springs 10x stiffer at a 4x smaller target without selective mass scaling (the springs
+then cut its increment further). ``--save-reference F`` writes the
 reference's row to F (JSON) and ``--reference F`` reads it instead of running it again.
 
 Runs one after the other (each ~0.2-1.5 min on one core); prints one row per run and the
@@ -138,6 +140,54 @@ def overhead(steps: int, threads: int | None) -> dict:
     return {"steps": steps, "cpu_s": total, "contact_mass_apply_cpu_s": spent[0], "share": spent[0] / total}
 
 
+def assembled_check(steps: int, scale: float, threads: int | None) -> dict:
+    """The selective run at contact scale ``scale`` stopped after ``steps`` steps: the critical
+    increment 2 / sqrt(lambda_max) of the assembled M^-1 (K + S) (scipy eigsh; K the elements'
+    stiffness, study.stability; S the walls' springs k n n^T on every node within the skin of a
+    wall, acting or about to; particle contact left out) with the grown masses and with the
+    masses before, beside the increment taken: a linear-stability check of the masses' sizing."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as sla
+
+    from mpfem.compaction import CompactionSpec, CompactionTest
+    from mpfem.solver.contact_mass import ContactMassScaling
+    from mpfem.study.stability import assembled_stiffness
+
+    test = CompactionTest(CompactionSpec(contact_penalty_scale=scale, wall_penalty_scale=MIRROR_WALL_SCALE_FACTOR * scale,
+                                         contact_mass_scaling=True, threads=threads))
+    build, held = test.simulation, {}
+
+    def first_steps():
+        held["sim"] = sim = build()
+        sim.max_steps = steps
+        return sim
+
+    test.simulation = first_steps
+    result = test.run()
+    sim = held["sim"]
+    model = sim.model
+    selective = next(t for t in sim.terms if isinstance(t, ContactMassScaling))
+    rows, cols, vals = [], [], []
+    for wall in (t for t in sim.terms if getattr(t, "kind", "") == "wall"):
+        near = wall.gap < selective.skin
+        block = np.outer(wall.normal, wall.normal)
+        for a, k in zip(wall.nodes[near], wall.k[near]):
+            for i in range(3):
+                for j in range(3):
+                    rows.append(3 * a + i)
+                    cols.append(3 * a + j)
+                    vals.append(k * block[i, j])
+    n = 3 * model.n_nodes
+    K = assembled_stiffness(model) + sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+    out = {"steps": steps, "scale": scale, "dt": result.summary["dt"], "spring_omega_dt": selective.spring_omega_dt,
+           "wall_nodes_within_skin": len(rows) // 9}
+    for label, mass in (("grown", model.masses.mass), ("before", selective.mass0)):
+        s = sp.diags(np.repeat(1.0 / np.sqrt(mass), 3))
+        lam = float(sla.eigsh(s @ K @ s, k=1, which="LA", return_eigenvectors=False, tol=1e-8)[0])
+        out[f"critical_dt_{label}_masses"] = 2.0 / float(np.sqrt(lam))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--to-density", type=float, default=0.85)
@@ -150,12 +200,18 @@ def main() -> None:
                     help="the selective runs' SPRING_OMEGA_DT (solver.contact_mass; default: the shipped one)")
     ap.add_argument("--against", help="the run (or --reference row) the others are compared with "
                     "(default: the first whose name starts with 'reference')")
+    ap.add_argument("--assembled-check", type=int, metavar="STEPS",
+                    help="only the linear-stability check of the selective run at --scale after STEPS steps")
+    ap.add_argument("--scale", type=float, default=10.0, help="contact scale of --assembled-check")
     ap.add_argument("--overhead-steps", type=int, help="only time the selective term's share over N steps")
     args = ap.parse_args()
     if args.spring_omega_dt is not None:
         from mpfem.solver import contact_mass
 
         contact_mass.SPRING_OMEGA_DT = args.spring_omega_dt
+    if args.assembled_check:
+        print(json.dumps(assembled_check(args.assembled_check, args.scale, args.threads)))
+        return
     if args.overhead_steps:
         print(json.dumps(overhead(args.overhead_steps, args.threads)))
         return
