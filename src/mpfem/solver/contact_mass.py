@@ -16,8 +16,8 @@ omega_a <= omega_max = 2 safety / dt_target; each node with springs gets the mas
     m_a = max(m_a, (R_a + k_a) / omega_max^2, w_a / omega_s^2)     (t; never less than m0_a)
 
 with w_a (N/mm) the walls' part of k_a and omega_s = SPRING_OMEGA_DT / dt_target the highest
-frequency of a node on its wall springs alone, at every step (``apply``, after the other terms), before the kick. dt_target is the model's
-mass-scaling target (``model.masses.target_dt``) or, without one, safety times the smallest
+frequency of a node on its wall springs alone, at every step (``apply``, after the other terms),
+before the kick. dt_target is the model's mass-scaling target (``model.masses.target_dt``) or, without one, safety times the smallest
 element increment (then contact never cuts the elements' increment).
 
 Why omega_s (the f = 10 blow-up): sized by the stability bound alone, a node whose springs are
@@ -82,11 +82,12 @@ from mpfem.solver._kernels import add_springs
 #: surface edge: the broad phase's default skin fraction, so walls and particles count the nodes
 #: about to touch alike (a node moves far less than this in one increment).
 WALL_SKIN_FRACTION = DEFAULT_SKIN_FRACTION
-#: A node's springs alone (its row k_a over its mass) oscillate at most at this omega dt_target:
+#: A node on its wall springs alone (w_a over its mass) oscillates at most at this omega dt_target:
 #: a penalty contact that opens and closes within a few increments (an impact, chatter) is
 #: integrated by central differences with a restitution error that grows steeply with omega dt
-#: (module docstring), and sized only for stability every contact node would sit at omega dt =
-#: 2 safety = 1.8, where an impact returns on average 1.35x its velocity.
+#: (module docstring); sized only for stability a wall's node would sit at omega dt = 2 safety =
+#: 1.8, where an impact returns on average 1.35x its speed. At omega dt <= 0.9 the one-node
+#: oscillator's energy ratio e^2, averaged over the entry phase, is at most 1.015 (1.066 at 1.2).
 SPRING_OMEGA_DT = 0.9
 
 
@@ -156,8 +157,8 @@ class ContactMassScaling(CheckpointedTerm):
     top_level_summary = True
     CHECKPOINT_STATE = ("mass", "inv_mass", "_work", "_added", "_nodes", "_omega2")
 
-    def __init__(self, terms, dt_safety: float, spring_omega_dt: float | None = None):
-        self.spring_omega_dt = SPRING_OMEGA_DT if spring_omega_dt is None else float(spring_omega_dt)
+    def __init__(self, terms, dt_safety: float):
+        self.spring_omega_dt = SPRING_OMEGA_DT
         self.terms = [t for t in terms if hasattr(t, "penalty_springs")]
         self.others = [t for t in terms if not hasattr(t, "penalty_springs")]
         self.dt_safety = float(dt_safety)
