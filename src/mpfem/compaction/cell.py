@@ -64,7 +64,9 @@ DEFAULT_TARGET_DT = 2.0e-7
 #: (the 1 % criterion fails), Sigma_a 2.8 / 9.0 / 3.6 / 4.2 % above the same springs at 5e-8 s
 #: (rho 0.6 / 0.7 / 0.8 / 0.85); at 1e-7 s 9 431 steps, ALLKE/ALLIE 1.6 %, 2.6 % above. The
 #: default (12 387 steps at 8.5e-8 s, penetration 11.6 um, overlap 0.43 %, ALLKE/ALLIE 0.76 %)
-#: is 4-9 % below f = 10 at 5e-8 s (9.0 % at 0.85): no setting met the 2 % check at fewer steps.
+#: is 2.2 / 4.6 / 7.8 / 9.8 % below the issue's reference (geometric f = 10, walls 20, target
+#: 5e-8 s, 132 811 steps; ``--runs reference_f10``); no setting measured met its 2 % check at all
+#: four densities in fewer steps (closest: selective f = 10 at 5e-8 s, 18 862 steps, 2.1 %).
 COMPACTION_PENALTY_SCALE = 1.0
 #: Contact-aware selective mass scaling (solver.contact_mass) in compaction: off by default (the
 #: measurements above); ``contact_mass_scaling = true`` runs the job at its target increment.
