@@ -14,8 +14,9 @@ geometric springs 10x stiffer at a 4x smaller target without selective mass scal
 then cut its increment further). ``--save-reference F`` writes the
 reference's row to F (JSON) and ``--reference F`` reads it instead of running it again.
 
-Runs one after the other (each ~0.2-1.5 min on one core); prints one row per run and the
-largest relative difference of Sigma_a against the reference at rho 0.6, 0.7, 0.8 (and 0.85).
+Runs one after the other (each ~0.3-1.5 CPU min on one core; ``reference_f10`` ~8 CPU min,
+132 811 steps); prints one row per run and the largest relative difference of Sigma_a against
+the reference at rho 0.6, 0.7, 0.8 (and 0.85).
 """
 
 from __future__ import annotations
