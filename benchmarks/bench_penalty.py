@@ -47,6 +47,9 @@ RUNS = {
     "reference": {"stiffness": "mass", "target_dt": REFERENCE_DT_FRACTION * DEFAULT_TARGET_DT,
                   "scale": REFERENCE_STIFFER},
     "selective": {"stiffness": "geometric", "contact_mass_scaling": True},
+    # the accuracy check of the default springs (f = 1): reference_f10 by its earlier name
+    "reference_geometric": {"stiffness": "geometric", "target_dt": REFERENCE_DT_FRACTION * DEFAULT_TARGET_DT,
+                            "scale": REFERENCE_STIFFER},
 }
 #: Runs named by pattern: ``selective_fF`` (contact-aware selective mass scaling at contact scale F),
 #: ``geometric_fF`` (the same springs without it: they cut the increment), ``reference_fF`` (the
