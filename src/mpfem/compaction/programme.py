@@ -622,9 +622,13 @@ class ProgrammeControl:
 
 
 def current_solid_volume(model, state) -> float:
-    """Sum of the current element volumes (mm^3): det[x1-x0, x2-x0, x3-x0] / 6 over the tets."""
-    p = state.x[model.geometry.tets]
-    return float(np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0])).sum() / 6.0)
+    """Sum of the current element volumes (mm^3): det[x1-x0, x2-x0, x3-x0] / 6 over the tets
+    (a numba pass in numpy's operation order, ``solver._kernels.tet_volumes6``)."""
+    from mpfem.solver._kernels import tet_volumes6
+
+    volumes6 = np.empty(model.n_elements)
+    tet_volumes6(model.geometry.tets, state.x, volumes6)
+    return float(volumes6.sum() / 6.0)
 
 
 def _reaction(wall) -> np.ndarray:

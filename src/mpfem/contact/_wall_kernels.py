@@ -51,19 +51,25 @@ def _stick_slip(ft, i, ki, dux, duy, duz, nx, ny, nz, limit):
 
 
 @nb.njit(cache=True)
-def wall_frictionless(nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out):
-    """Add penalty forces; return (reaction on the wall Fx, Fy, Fz, stored energy, most negative gap)."""
+def wall_frictionless(nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out, near, reach):
+    """Add penalty forces; mark near[i] the nodes with a gap <= reach (mm; the wall's reach,
+    ``contact.walls``). Return (reaction on the wall Fx, Fy, Fz, stored energy, most negative
+    gap, number of nodes newly marked near)."""
     rx = 0.0
     ry = 0.0
     rz = 0.0
     energy = 0.0
     gmin = math.inf
+    grown = 0
     for i in range(nodes.shape[0]):
         a = nodes[i]
         g = (x[a, 0] - px) * nx + (x[a, 1] - py) * ny + (x[a, 2] - pz) * nz
         gap_out[i] = g
         if g < gmin:
             gmin = g
+        if g <= reach and not near[i]:
+            near[i] = True
+            grown += 1
         if g < 0.0:
             f = -k[i] * g
             force[a, 0] += f * nx
@@ -73,7 +79,7 @@ def wall_frictionless(nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out):
             ry -= f * ny
             rz -= f * nz
             energy += 0.5 * k[i] * g * g
-    return rx, ry, rz, energy, gmin
+    return rx, ry, rz, energy, gmin, grown
 
 
 @nb.njit(cache=True)

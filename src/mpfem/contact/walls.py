@@ -163,6 +163,10 @@ class _ReachSprings(_NodeSprings):
     """A wall whose springs count in the increment once their node came within reach of it
     (module docstring): ``near`` (bool per node) and ``_grown`` are checkpointed state."""
 
+    #: the springs change only when ``springs_changed()`` says so (the solver's
+    #: ``penalty_increment`` keeps their sum between refreshes)
+    springs_change_reported = True
+
     def _start_reach(self, model, gap0: np.ndarray) -> None:
         """At bind: the reach (mm) and the nodes within it, or behind the wall, at gaps ``gap0``."""
         self.reach = WALL_SPRING_REACH_EDGES * median_surface_edge(model, self.nodes)
@@ -250,6 +254,7 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
             self.x_prev = np.ascontiguousarray(model.geometry.X[self.nodes])
             self.cap = shear_cap(model, self.nodes, self.tau_max)
         self._start_reach(model, (model.geometry.X[self.nodes] - self.point0) @ self.normal)
+        self._normal_floats = tuple(float(c) for c in self.normal)
 
     def increment_bound(self, model) -> float:
         """Largest increment (s) at which the wall advances at most WALL_TRAVEL_FRACTION of the
@@ -276,13 +281,19 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
                 self.nodes, state.x, self.x_prev, dp[0], dp[1], dp[2], p[0], p[1], p[2], n[0], n[1], n[2],
                 self.k, self.friction, self.cap, self.ft, state.force, self.gap)
             self._FD += dissipated
-        else:
-            rx, ry, rz, energy, gmin = wall_kernels.wall_frictionless(
-                self.nodes, state.x, p[0], p[1], p[2], n[0], n[1], n[2], self.k, state.force, self.gap)
-        self._track_reach()
+            self._track_reach()
+        else:  # the reach is tracked in the kernel
+            nx, ny, nz = self._normal_floats
+            rx, ry, rz, energy, gmin, grown = wall_kernels.wall_frictionless(
+                self.nodes, state.x, float(p[0]), float(p[1]), float(p[2]), nx, ny, nz, self.k, state.force,
+                self.gap, self.near, self.reach)
+            self._grown = self._grown or grown > 0
         reaction = np.array([rx, ry, rz])
-        # work on the body: force on the body is -reaction; trapezoid over the wall increment
-        self._work += float(np.dot(-0.5 * (self._reaction + reaction), disp - self._disp_prev))
+        # work on the body: force on the body is -reaction; trapezoid over the wall increment (a
+        # wall that has not moved since the last apply does no work: skipped, the same sum)
+        step = disp - self._disp_prev
+        if step.any():
+            self._work += float(np.dot(-0.5 * (self._reaction + reaction), step))
         self._reaction = reaction
         self._disp_prev = disp
         self._E = energy

@@ -680,3 +680,29 @@ def spring_increment(k_row, dt_node, mass, margin_nodes, dt_safety):
         if d < best:
             best = d
     return best
+
+
+@nb.njit(cache=True, parallel=True)
+def tet_volumes6(tets, x, out):
+    """out[e] = 6 v_e = d1 . (d2 x d3), d_i = x_i - x_0, of every tet, in the operation order of
+    ``np.einsum("ij,ij->i", d1, np.cross(d2, d3))`` as numpy runs it here (cross product
+    components a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0; einsum's two-lane sum of a length-3
+    dot, (d1x c0 + d1z c2) + d1y c1), without fused multiply-adds: the history's solid volume
+    (``compaction.programme.current_solid_volume``) keeps the bits of that numpy expression at a
+    fraction of its memory traffic (tests/solver/test_kernels_volume.py: equal to 1 ulp-level
+    round-off wherever numpy sums in another order)."""
+    for e in prange(tets.shape[0]):
+        n0 = tets[e, 0]
+        n1 = tets[e, 1]
+        n2 = tets[e, 2]
+        n3 = tets[e, 3]
+        ax = x[n1, 0] - x[n0, 0]
+        ay = x[n1, 1] - x[n0, 1]
+        az = x[n1, 2] - x[n0, 2]
+        bx = x[n2, 0] - x[n0, 0]
+        by = x[n2, 1] - x[n0, 1]
+        bz = x[n2, 2] - x[n0, 2]
+        cx = x[n3, 0] - x[n0, 0]
+        cy = x[n3, 1] - x[n0, 1]
+        cz = x[n3, 2] - x[n0, 2]
+        out[e] = (ax * (by * cz - bz * cy) + az * (bx * cy - by * cx)) + ay * (bz * cx - bx * cz)

@@ -297,8 +297,10 @@ class Simulation:
                 dt_el, e_min, bad = self.internal.stable_dt(state)
                 if bad >= 0:
                     self._fail(state, bad, "inverted or non-finite element", hist, warnings)
-                if any([getattr(t, "springs_changed", bool)() for t in terms]):
-                    loop.dt_terms = penalty_increment(model, terms, self._increment_cache, self.dt_safety)  # contact springs changed
+                changed = [getattr(t, "springs_changed", bool)() for t in terms]
+                if any(changed):
+                    loop.dt_terms = penalty_increment(model, terms, self._increment_cache, self.dt_safety,
+                                                      changed)  # contact springs changed
                 dt_stable = min(dt_el, loop.dt_terms)
                 runaway = guard.runaway(self, state, dt_stable, dt_el, e_min)
                 if runaway is not None:
@@ -488,7 +490,8 @@ class Simulation:
         return {"history": path}
 
 
-def penalty_increment(model: Model, terms, cache: dict | None = None, dt_safety: float = 1.0) -> float:
+def penalty_increment(model: Model, terms, cache: dict | None = None, dt_safety: float = 1.0,
+                      changed: list | None = None) -> float:
     """Stable increment (s) that the terms' penalty springs allow, in their current state.
 
     Terms with ``penalty_springs(model) -> (nodes, k)`` have their springs (row sums: a wall's
@@ -501,7 +504,11 @@ def penalty_increment(model: Model, terms, cache: dict | None = None, dt_safety:
 
     ``cache`` (a dict the caller keeps between calls): the springs of terms that do not change
     (no ``springs_changed``) and the nodes' element increments are summed once and kept there,
-    so that a refresh costs a pass over the changing terms' nodes only.
+    so that a refresh costs a pass over the changing terms' nodes only. With ``changed`` (per
+    term, what its ``springs_changed()`` said before this call) the sums are also kept after each
+    changing term, and a refresh starts from the sum before the first term that changed, as
+    long as every term before it has ``springs_change_reported`` (its springs change only when
+    it says so: the walls' reach sets); the same additions in the same order, so the same bits.
 
     Mass-based springs (terms with ``stiffness_margin``, k = s m / dt^2): a node that carries
     only such springs is bounded by dt omega_a <= 2 itself, without the solver's ``dt_safety``
@@ -526,12 +533,20 @@ def penalty_increment(model: Model, terms, cache: dict | None = None, dt_safety:
             cache["static"] = static
     k_static, bounds, dt_node = static
     k_row = cache.setdefault("k_row", np.empty_like(k_static)) if cache is not None else np.empty_like(k_static)
-    k_row[:] = k_static
-    for term in terms:
-        if hasattr(term, "springs_changed") and hasattr(term, "penalty_springs"):
-            nodes, k = term.penalty_springs(model)
-            solver_kernels.add_springs(k_row, np.ascontiguousarray(nodes, dtype=np.int64),
-                                       np.ascontiguousarray(k, dtype=np.float64))
+    changing = [i for i, term in enumerate(terms) if hasattr(term, "springs_changed") and hasattr(term, "penalty_springs")]
+    partial = cache.setdefault("partial", {}) if cache is not None and changed is not None else None
+    start = 0  # position in ``changing`` of the first term whose springs are summed again
+    if partial:
+        while (start < len(changing) - 1 and not changed[changing[start]] and changing[start] in partial
+               and getattr(terms[changing[start]], "springs_change_reported", False)):
+            start += 1
+    k_row[:] = partial[changing[start - 1]] if start > 0 else k_static
+    for i in changing[start:]:
+        nodes, k = terms[i].penalty_springs(model)
+        solver_kernels.add_springs(k_row, np.ascontiguousarray(nodes, dtype=np.int64),
+                                   np.ascontiguousarray(k, dtype=np.float64))
+        if partial is not None and i != changing[-1]:
+            partial.setdefault(i, np.empty_like(k_row))[:] = k_row
     geometric = _geometric_spring_nodes(model, terms, cache)
     # nodes whose springs are all mass-based (``stiffness_margin``, geometric False): bound dt omega
     # <= 2 itself, the solver's dt_safety margin spent on them (divided out in the kernel,
