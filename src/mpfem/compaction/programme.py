@@ -632,8 +632,10 @@ def current_solid_volume(model, state) -> float:
 
 
 def _reaction(wall) -> np.ndarray:
-    """The wall's current reaction (N): what the material pushes on it."""
-    return wall.record()["force"]
+    """The wall's current reaction (N): what the material pushes on it (``reaction``, or the
+    force of its history record)."""
+    reaction = getattr(wall, "reaction", None)
+    return reaction if reaction is not None else wall.record()["force"]
 
 
 def _penetration(wall) -> float:
