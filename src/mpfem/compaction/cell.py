@@ -269,7 +269,7 @@ class CompactionTest:
         if self.spec.cell == "periodic":
             return []  # the periodic cell has none (compaction.periodic)
         from mpfem.compaction.programme import ProgrammeMotion
-        from mpfem.contact.walls import DEFAULT_WALL_PENALTY_SCALE, RigidWall
+        from mpfem.contact.walls import DEFAULT_WALL_PENALTY_SCALE, NodeMotion, RigidWall
 
         s = self.spec
         if self.die is not None:
@@ -278,13 +278,16 @@ class CompactionTest:
             return die_walls(self)
         scale = (s.wall_penalty_scale or DEFAULT_WALL_PENALTY_SCALE) * self._mass_scale_factor()
         walls = []
+        near = NodeMotion()  # the six walls see the same nodes: each loops over those near it
         for i in range(3):
             e = np.zeros(3)
             e[i] = 1.0
-            walls.append(RigidWall(f"{AXES[i]}0", self.box_min, e, penalty_scale=scale, stiffness=s.stiffness))
+            walls.append(RigidWall(f"{AXES[i]}0", self.box_min, e, penalty_scale=scale, stiffness=s.stiffness,
+                                   node_motion=near))
             upper = self.box_min + self.lengths0 * e
             motion = ProgrammeMotion(i, self.lengths0[i], self.programme)
-            walls.append(RigidWall(f"{AXES[i]}1", upper, -e, motion, penalty_scale=scale, stiffness=s.stiffness))
+            walls.append(RigidWall(f"{AXES[i]}1", upper, -e, motion, penalty_scale=scale, stiffness=s.stiffness,
+                                   node_motion=near))
         return walls
 
     def _mass_scale_factor(self) -> float:

@@ -51,17 +51,21 @@ def _stick_slip(ft, i, ki, dux, duy, duz, nx, ny, nz, limit):
 
 
 @nb.njit(cache=True)
-def wall_frictionless(nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out, near, reach):
-    """Add penalty forces; mark near[i] the nodes with a gap <= reach (mm; the wall's reach,
-    ``contact.walls``). Return (reaction on the wall Fx, Fy, Fz, stored energy, most negative
-    gap, number of nodes newly marked near)."""
+def wall_frictionless(cand, nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out, near, reach):
+    """Add penalty forces of the wall's nodes nodes[cand[q]] (``cand`` increasing indices: every
+    node, or those near the wall, ``contact.walls``); mark near[i] the nodes with a gap <= reach
+    (mm; the wall's reach). Return (reaction on the wall Fx, Fy, Fz, stored energy, most
+    negative gap of these nodes, number of nodes newly marked near). The sums run in node
+    order, so a candidate list holding every node with a gap below the reach gives the bits
+    of the full loop."""
     rx = 0.0
     ry = 0.0
     rz = 0.0
     energy = 0.0
     gmin = math.inf
     grown = 0
-    for i in range(nodes.shape[0]):
+    for q in range(cand.shape[0]):
+        i = cand[q]
         a = nodes[i]
         g = (x[a, 0] - px) * nx + (x[a, 1] - py) * ny + (x[a, 2] - pz) * nz
         gap_out[i] = g

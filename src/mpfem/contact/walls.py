@@ -65,6 +65,11 @@ MIRROR_WALL_SCALE_FACTOR = 2.0
 #: increment, near enough that only the particles next to the wall count.
 WALL_SPRING_REACH_EDGES = 1.0
 
+#: Walls that share a ``NodeMotion`` (the six walls of a compaction cell) loop only over the nodes
+#: within the reach plus this many median surface edges of them, listed at a refresh; the list
+#: is refreshed when the nodes may have moved (relative to the wall) half that band since.
+WALL_NEAR_BAND_EDGES = 1.0
+
 #: A moving wall may advance at most this fraction of the smallest surface-element altitude per
 #: increment: a wall that crosses much of an element in one step engages its penalty a step late
 #: and loses energy (an impact at 0.8 c_d lost 10 % at the element limit). Quasi-static walls
@@ -196,13 +201,65 @@ class _ReachSprings(_NodeSprings):
             self._grown = True
 
 
+class NodeMotion:
+    """The largest displacement (mm) of a set of nodes since a reference configuration, one pass
+    over the nodes per increment for all the walls that share it (walls that see the same nodes:
+    the six walls of a compaction cell), so that each wall loops only over the nodes near it.
+
+    ``epoch`` counts the references; a wall whose list is older than the reference lists its
+    near nodes again. Rebuilt with the walls (not checkpointed: a resumed run starts a new
+    reference, and the walls then list their nodes again, which changes no force)."""
+
+    def __init__(self):
+        self.nodes: np.ndarray | None = None
+        self.x_ref: np.ndarray | None = None
+        self.epoch = 0
+        self._at = None  # (step, t) of the cached displacement
+        self._moved = 0.0
+        self._reset_at = None
+
+    def attach(self, nodes: np.ndarray) -> bool:
+        """Share the tracker over ``nodes``: True if they are the node set it follows (or the first)."""
+        if self.nodes is None:
+            self.nodes = nodes
+            return True
+        return self.nodes.shape == nodes.shape and bool(np.array_equal(self.nodes, nodes))
+
+    def moved(self, state) -> float:
+        """Largest |x_a - x_ref_a| (mm) over the nodes at ``state`` (computed once per increment)."""
+        key = (state.step, state.t)
+        if self._at != key:
+            from mpfem.contact._kernels import max_displacement2
+
+            self._moved = math.sqrt(max_displacement2(self.nodes, state.x, self.x_ref))
+            self._at = key
+        return self._moved
+
+    def reset(self, state) -> None:
+        """A new reference: the nodes' positions at ``state`` (once per increment)."""
+        key = (state.step, state.t)
+        if self._reset_at == key:
+            return
+        self.x_ref = np.ascontiguousarray(state.x[self.nodes])
+        self.epoch += 1
+        self._reset_at = self._at = key
+        self._moved = 0.0
+
+
 class RigidWall(_ReachSprings, CheckpointedTerm):
     """A rigid plane that pushes surface nodes by penalty; see the module docstring.
 
     ``region`` (optional) = (min xyz, max xyz): only surface nodes whose reference position lies
     in this box see the wall, e.g. a flat punch of finite width. ``friction`` mu (Coulomb, elastic
     stick, ``_wall_kernels``) with the optional shear cap ``tau_max`` (MPa) of particle contact;
-    the slip dissipation goes to ALLFD."""
+    the slip dissipation goes to ALLFD.
+
+    ``node_motion`` (a ``NodeMotion`` shared by walls that see the same nodes): a frictionless
+    wall then loops only over the nodes within its reach plus ``WALL_NEAR_BAND_EDGES`` median
+    surface edges, listed at a refresh (all nodes that step) and listed again when the nodes
+    may have moved half that band relative to the wall; the forces, reaction, energy and reach
+    set are those of the loop over every node (the nodes left out have gaps above the reach),
+    only ``gap`` of the nodes left out keeps its value of the last refresh."""
 
     #: what the history files this term under (``history["walls"][name]``)
     kind = "wall"
@@ -211,7 +268,8 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
 
     def __init__(self, name: str, point, normal, motion: WallMotion | None = None, friction: float = 0.0,
                  penalty_scale: float | None = None, parts: list[str] | None = None,
-                 region=None, tau_max: float | None = None, stiffness: str = "geometric"):
+                 region=None, tau_max: float | None = None, stiffness: str = "geometric",
+                 node_motion: NodeMotion | None = None):
         field = f"wall.{name}"
         if stiffness not in STIFFNESS_KINDS:
             raise InputError(f"{field}.stiffness", f"must be one of {STIFFNESS_KINDS}, got {stiffness!r}",
@@ -241,6 +299,7 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
         self._reaction = np.zeros(3)
         self._disp_prev = np.zeros(3)
         self._gap_min = math.inf
+        self.node_motion = node_motion
 
     # -- Term protocol ----------------------------------------------------------------------
     def bind(self, model) -> None:
@@ -255,6 +314,13 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
             self.cap = shear_cap(model, self.nodes, self.tau_max)
         self._start_reach(model, (model.geometry.X[self.nodes] - self.point0) @ self.normal)
         self._normal_floats = tuple(float(c) for c in self.normal)
+        self._every = np.arange(self.nodes.size, dtype=np.int64)
+        self._near_nodes = self._every
+        shared = self.node_motion is not None and self.friction == 0 and self.node_motion.attach(self.nodes)
+        self._motion = self.node_motion if shared else None
+        self._band = WALL_NEAR_BAND_EDGES * self.reach / WALL_SPRING_REACH_EDGES
+        self._listed = (-1, 0.0, np.zeros(3))  # (epoch, displacement then, wall position then)
+        self._relist = False
 
     def increment_bound(self, model) -> float:
         """Largest increment (s) at which the wall advances at most WALL_TRAVEL_FRACTION of the
@@ -271,6 +337,27 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
     def position(self, t: float) -> np.ndarray:
         return self.point0 + self.motion.displacement(t)
 
+    def _candidates(self, state, p: np.ndarray) -> np.ndarray:
+        """The nodes (indices into ``nodes``) this apply loops over: those listed near the wall
+        while the list holds, i.e. while the nodes' displacement since the reference (now and
+        at the listing) plus the wall's own travel since the listing stays within half the band
+        (a node left out had a gap above reach + band, so it is still beyond the reach); every
+        node otherwise (a new list is made from this apply's gaps)."""
+        motion = self._motion
+        if motion is None:
+            return self._every
+        epoch, moved_then, p_then = self._listed
+        if epoch == motion.epoch:
+            travel = abs(float(np.dot(p - p_then, self.normal)))
+            if motion.moved(state) + moved_then + travel <= 0.5 * self._band:
+                return self._near_nodes
+            motion.reset(state)  # this wall's list ran out: a new reference for every wall sharing it
+        elif motion.x_ref is None:
+            motion.reset(state)
+        self._listed = (motion.epoch, motion.moved(state), p.copy())
+        self._relist = True
+        return self._every
+
     def apply(self, model, state) -> None:
         disp = self.motion.displacement(state.t)
         p = self.point0 + disp
@@ -285,9 +372,12 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
         else:  # the reach is tracked in the kernel
             nx, ny, nz = self._normal_floats
             rx, ry, rz, energy, gmin, grown = wall_kernels.wall_frictionless(
-                self.nodes, state.x, float(p[0]), float(p[1]), float(p[2]), nx, ny, nz, self.k, state.force,
-                self.gap, self.near, self.reach)
+                self._candidates(state, p), self.nodes, state.x, float(p[0]), float(p[1]), float(p[2]), nx, ny, nz,
+                self.k, state.force, self.gap, self.near, self.reach)
             self._grown = self._grown or grown > 0
+            if self._relist:  # the nodes near the wall, from this apply's gaps of every node
+                self._near_nodes = np.flatnonzero(self.gap <= self.reach + self._band)
+                self._relist = False
         reaction = np.array([rx, ry, rz])
         # work on the body: force on the body is -reaction; trapezoid over the wall increment (a
         # wall that has not moved since the last apply does no work: skipped, the same sum)
