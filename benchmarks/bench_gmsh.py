@@ -9,8 +9,8 @@ Kernel: ``perf.elements.element_benchmark`` (the bare element step from a warmed
 ``--steps`` steps x ``REPEATS``, median).
 
 The whole step does the same element work: the same model (``build_mesh_model``: the affine,
-isochoric initial velocity field that makes the J2 elements yield), the same forced increment
-and the same ``WARMUP_STEPS`` before the timed ``--steps`` steps, in a ``Simulation`` with its
+isochoric initial velocity field that makes the J2 elements yield) and the same
+``WARMUP_STEPS`` before the timed ``--steps`` steps (at the solver's own increment), in a ``Simulation`` with its
 history rows, increment estimator and two fixed walls on the faces the body stretches
 into (z), on each thread count. Inside the same run the element forces
 (``InternalForce.apply``) are timed too, so every row says what the step costs beyond the
@@ -118,12 +118,15 @@ def whole_step(mesh, renumber: bool, threads: int, steps: int) -> dict:
     from mpfem.perf.elements import build_mesh_model, plastic_fraction
     from mpfem.solver.simulation import Simulation
 
-    model, dt = build_mesh_model("j2_tet4_anp", mesh, renumber=renumber)
+    model, _ = build_mesh_model("j2_tet4_anp", mesh, renumber=renumber)
     X = model.geometry.X
     walls = [RigidWall("bottom", (0, 0, float(X[:, 2].min())), (0, 0, 1)),
              RigidWall("top", (0, 0, float(X[:, 2].max())), (0, 0, -1))]
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
-    sim = Simulation(model, walls, duration=1.0, dt=dt, max_steps=WARMUP_STEPS, history_every=50, threads=threads)
+    # the solver's own increment: the kernel benchmark's dt (0.9 of the smallest element bound) is
+    # above the gmsh cube's critical increment (solver.increment: the element bound is 0.49x
+    # unsafe there), harmless for 50 bare steps, an inverted element within 5 steps of a run
+    sim = Simulation(model, walls, duration=1.0, max_steps=WARMUP_STEPS, history_every=50, threads=threads)
     sim.run()
     timed = {"wall": 0.0, "cpu": 0.0}
     apply = sim.internal.apply
