@@ -7,10 +7,15 @@ steps mix plastic loading, elastic unloading and wave reflections from the free 
 step is the bare element update the solver does every increment::
 
     InternalForce.apply   (element passes of the formulation + node-parallel CSR gather)
-    min_increment         (stable increment of the next step)
+    min_increment         (stable increment of the next step: the element bound)
     kick_drift            (central-difference velocity and position update)
 
-so node gather and update are included. Nothing here asserts a time: the figures are printed
+so node gather and update are included. The solver's global increment estimate
+(``solver.increment``, Lanczos) is not: it belongs to the whole step. (Until 2026-12-15 the bare
+step ran it too: a timed block starts from a copy of the warmed-up state, whose element bound has
+moved more than the estimator's 5 %, so every block paid one Lanczos estimate, 17 ns per
+element-step on a 40-step block of a gmsh cube and ~4x that on the 10-step blocks of
+``benchmarks/bench_gmsh.py``; on the box, whose bound moves less, under 1 ns.) Nothing here asserts a time: the figures are printed
 and written as JSON by the runner (``mpfem bench``) and by ``benchmarks/bench_elements.py``.
 """
 
@@ -119,7 +124,7 @@ def bare_steps(model, state, dt: float, steps: int) -> None:
     from mpfem.solver import _kernels as solver_kernels
     from mpfem.solver.terms import InternalForce
 
-    internal = InternalForce()
+    internal = InternalForce(global_estimate=False)  # the element bound alone (module docstring)
     for _ in range(steps):
         solver_kernels.kick_drift(state.force, model.masses.inv_mass, state.v, state.x, dt, dt)
         state.dt = dt
