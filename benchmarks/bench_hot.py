@@ -1,0 +1,224 @@
+"""The default compaction job's step outside the element kernel (issue 15): where the time goes,
+and the cheaper paths of the walls, the penalty increment and the history rows against the paths
+they replace.
+
+    python benchmarks/bench_hot.py --profile [--threads 1] [--steps N] [--json]
+    python benchmarks/bench_hot.py --ab [--at-step 6000] [--json]
+
+``--profile``: the job as ``mpfem compact`` runs it (``CompactionTest``, the shipped defaults; all
+steps, or the first N), every piece of the step wrapped in a timer (wall clock and process CPU
+time, calls): the element kernels, particle contact (pair kernel, scatter, broad phase), the
+walls (their Python and their kernel), the history rows (the particle recorder, the terms'
+records), the penalty-increment refreshes, the programme, the increment estimate, the element
+bound, kick-drift. CPU time is the figure to read on a shared machine (one thread).
+
+``--ab``: the job run to ``--at-step``, then in one process, interleaved (``ROUNDS`` rounds,
+medians of CPU time per call): the six walls over their near nodes against the same walls over
+every node; ``penalty_increment`` with the kept sums of the walls' springs against a fresh sum;
+the history's solid volume (numba pass) against the numpy expression it replaced; the element
+centroids of ``particle_measures`` against ``x[tets].mean(axis=1)``; and the element forces at
+that state for scale. Each pair is checked for the same bits first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+import numpy as np
+
+#: Interleaved rounds of the A/B timing (median).
+ROUNDS = 5
+#: Calls per round: (walls, penalty increment, history-row pieces, element forces).
+CALLS = {"walls": 200, "penalty_increment": 200, "solid_volume": 30, "centroids": 30, "elements": 50}
+
+
+def _wrap(owner, name: str, timers: dict, key: str | None = None) -> None:
+    fn = getattr(owner, name)
+    key = key or name
+
+    def timed(*a, **k):
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = fn(*a, **k)
+        row = timers.setdefault(key, [0.0, 0.0, 0])
+        row[0] += time.perf_counter() - t0
+        row[1] += time.process_time() - c0
+        row[2] += 1
+        return out
+
+    setattr(owner, name, timed)
+
+
+def _job(threads: int, max_steps: int, holder: dict):
+    from mpfem.compaction import CompactionSpec, CompactionTest
+
+    test = CompactionTest(CompactionSpec(threads=threads))
+    build = test.simulation
+
+    def simulation():
+        sim = build()
+        if max_steps:
+            sim.max_steps = max_steps
+        holder["sim"] = sim
+        return sim
+
+    test.simulation = simulation
+    return test
+
+
+def profile(threads: int, max_steps: int) -> dict:
+    import numba
+
+    import mpfem.compaction.particles as particles
+    import mpfem.contact._kernels as contact_kernels
+    import mpfem.contact._wall_kernels as wall_kernels
+    import mpfem.solver._kernels as solver_kernels
+    import mpfem.solver.simulation as simulation
+    import mpfem.solver.terms as terms
+    from mpfem.compaction.programme import ProgrammeControl
+    from mpfem.contact.penalty import ParticleContact
+    from mpfem.contact.search import BroadPhase
+    from mpfem.contact.walls import RigidWall
+
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    timers: dict = {}
+    for name in ("j2_forces", "elastic_forces", "element_volumes", "nodal_pressures", "gather_internal", "kick_drift",
+                 "min_increment"):
+        _wrap(solver_kernels, name, timers)
+    _wrap(terms, "stable_increment", timers, "increment_estimate")
+    _wrap(simulation, "penalty_increment", timers)
+    _wrap(contact_kernels, "pair_forces", timers)
+    _wrap(contact_kernels, "scatter", timers)
+    _wrap(wall_kernels, "wall_frictionless", timers, "walls_kernel")
+    _wrap(BroadPhase, "update", timers, "broad_phase_update")
+    _wrap(BroadPhase, "build", timers, "broad_phase_build")
+    _wrap(RigidWall, "apply", timers, "walls_apply")
+    _wrap(ParticleContact, "apply", timers, "contact_apply")
+    _wrap(particles.ParticleRecorder, "record", timers, "history_particle_rows")
+    _wrap(simulation._History, "append", timers, "history_term_records")
+    _wrap(ProgrammeControl, "apply", timers, "programme_apply")
+    holder: dict = {}
+    test = _job(threads, max_steps, holder)
+    t0, c0 = time.perf_counter(), time.process_time()
+    result = test.run()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    s = result.summary
+    steps, tets = int(s["steps"]), int(s["elements"])
+    element = sum(timers.get(k, [0, 0])[1] for k in ("j2_forces", "elastic_forces", "element_volumes",
+                                                      "nodal_pressures", "gather_internal"))
+    return {"threads": threads, "steps": steps, "tets": tets, "wall_s": wall, "cpu_s": cpu,
+            "element_cpu_s": element, "element_cpu_ns_per_element_step": 1e9 * element / (steps * tets),
+            "all_in_cpu_ns_per_element_step": 1e9 * cpu / (steps * tets), "cpu_all_in_over_element": cpu / element,
+            "axial_stress_final": s.get("axial_stress_final"), "loadavg": list(os.getloadavg()),
+            "pieces": {k: {"wall_s": v[0], "cpu_s": v[1], "calls": v[2]}
+                       for k, v in sorted(timers.items(), key=lambda kv: -kv[1][1])}}
+
+
+def ab(at_step: int) -> dict:
+    from mpfem.compaction.programme import current_solid_volume
+    from mpfem.solver.simulation import penalty_increment
+
+    holder: dict = {}
+    _job(1, at_step, holder).run()
+    sim = holder["sim"]
+    state, model = sim._loop.state, sim.model
+    walls = [t for t in sim.terms if getattr(t, "kind", "") == "wall"]
+    tets = model.geometry.tets
+
+    def walls_near():
+        for w in walls:
+            w.apply(model, state)
+
+    def walls_every_node():
+        for w in walls:
+            shared, w._motion = w._motion, None
+            w.apply(model, state)
+            w._motion = shared
+
+    changed = [t.name == "contact" for t in sim.terms]  # the usual refresh: the contact's rows grew
+
+    def increment_kept_sums():
+        return penalty_increment(model, sim.terms, sim._increment_cache, sim.dt_safety, changed)
+
+    def increment_fresh_sum():
+        return penalty_increment(model, sim.terms, {"static": sim._increment_cache["static"]}, sim.dt_safety)
+
+    def volume_numpy():
+        p = state.x[tets]
+        return float(np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0])).sum()
+                     / 6.0)
+
+    def volume_kernel():
+        return current_solid_volume(model, state)
+
+    def centroids_mean():
+        return state.x[tets].mean(axis=1)
+
+    def centroids_gathers():
+        x = state.x
+        return (x[tets[:, 0]] + x[tets[:, 1]] + x[tets[:, 2]] + x[tets[:, 3]]) / 4.0
+
+    def elements():
+        sim.internal.apply(model, state)
+
+    force = state.force.copy()
+    walls_near()
+    f_near = state.force.copy()
+    state.force[:] = force
+    walls_every_node()
+    same = {"walls": bool(np.array_equal(state.force, f_near)),
+            "penalty_increment": increment_kept_sums() == increment_fresh_sum(),
+            "solid_volume": volume_numpy() == volume_kernel(),
+            "centroids": bool(np.array_equal(centroids_mean(), centroids_gathers()))}
+    pairs = {"walls": (walls_every_node, walls_near), "penalty_increment": (increment_fresh_sum, increment_kept_sums),
+             "solid_volume": (volume_numpy, volume_kernel), "centroids": (centroids_mean, centroids_gathers),
+             "elements": (elements, elements)}
+    samples = {k: ([], []) for k in pairs}
+    for _ in range(ROUNDS):
+        for key, fns in pairs.items():
+            for j, fn in enumerate(fns):
+                c0 = time.process_time()
+                for _ in range(CALLS[key]):
+                    fn()
+                samples[key][j].append(1e6 * (time.process_time() - c0) / CALLS[key])
+    out = {key: {"before_cpu_us": statistics.median(a), "after_cpu_us": statistics.median(b), "same_bits": same.get(key)}
+           for key, (a, b) in samples.items()}
+    return {"at_step": at_step, "per_call": out, "loadavg": list(os.getloadavg())}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--ab", action="store_true")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--steps", type=int, default=0, help="profile the first N steps only (0: the whole job)")
+    ap.add_argument("--at-step", type=int, default=6000)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    out = {}
+    if args.profile or not args.ab:
+        out["profile"] = profile(args.threads, args.steps)
+    if args.ab:
+        out["ab"] = ab(args.at_step)
+    if args.json:
+        print(json.dumps(out, indent=1, default=float))
+        return
+    if "profile" in out:
+        p = out["profile"]
+        print(f"{p['steps']} steps, {p['tets']} tets, {p['threads']} thread(s): wall {p['wall_s']:.1f} s, CPU {p['cpu_s']:.1f} s,"
+              f" element kernels {p['element_cpu_ns_per_element_step']:.0f} CPU ns per element-step, all-in "
+              f"{p['all_in_cpu_ns_per_element_step']:.0f} ({p['cpu_all_in_over_element']:.2f}x), load {p['loadavg']}")
+        for k, v in p["pieces"].items():
+            print(f"  {k:24s} CPU {v['cpu_s']:8.3f} s  wall {v['wall_s']:8.3f} s  calls {v['calls']:7d}")
+    if "ab" in out:
+        a = out["ab"]
+        print(f"at step {a['at_step']}, CPU us per call (median of {ROUNDS}), load {a['loadavg']}:")
+        for k, v in a["per_call"].items():
+            print(f"  {k:18s} before {v['before_cpu_us']:9.1f}  after {v['after_cpu_us']:9.1f}  same bits: {v['same_bits']}")
+
+
+if __name__ == "__main__":
+    main()
