@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mpfem.amplitude import amplitude_peak_rate, amplitude_value
+from mpfem.contact import _kernels as contact_kernels
 from mpfem.contact import _wall_kernels as wall_kernels
 from mpfem.contact.penalty import DEFAULT_MASS_PENALTY_SCALE, STIFFNESS_KINDS, mass_penalty_increment
 from mpfem.contact.term_state import CheckpointedTerm
@@ -229,9 +230,7 @@ class NodeMotion:
         """Largest |x_a - x_ref_a| (mm) over the nodes at ``state`` (computed once per increment)."""
         key = (state.step, state.t)
         if self._at != key:
-            from mpfem.contact._kernels import max_displacement2
-
-            self._moved = math.sqrt(max_displacement2(self.nodes, state.x, self.x_ref))
+            self._moved = math.sqrt(contact_kernels.max_displacement2(self.nodes, state.x, self.x_ref))
             self._at = key
         return self._moved
 
@@ -319,7 +318,7 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
         shared = self.node_motion is not None and self.friction == 0 and self.node_motion.attach(self.nodes)
         self._motion = self.node_motion if shared else None
         self._band = WALL_NEAR_BAND_EDGES * self.reach / WALL_SPRING_REACH_EDGES
-        self._listed = (-1, 0.0, np.zeros(3))  # (epoch, displacement then, wall position then)
+        self._listed = (-1, 0.0, (0.0, 0.0, 0.0))  # (epoch, displacement then, wall point then)
         self._relist = False
 
     def increment_bound(self, model) -> float:
@@ -337,7 +336,7 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
     def position(self, t: float) -> np.ndarray:
         return self.point0 + self.motion.displacement(t)
 
-    def _candidates(self, state, p: np.ndarray) -> np.ndarray:
+    def _candidates(self, state, p: tuple) -> np.ndarray:
         """The nodes (indices into ``nodes``) this apply loops over: those listed near the wall
         while the list holds, i.e. while the nodes' displacement since the reference (now and
         at the listing) plus the wall's own travel since the listing stays within half the band
@@ -348,13 +347,14 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
             return self._every
         epoch, moved_then, p_then = self._listed
         if epoch == motion.epoch:
-            travel = abs(float(np.dot(p - p_then, self.normal)))
+            nx, ny, nz = self._normal_floats
+            travel = abs((p[0] - p_then[0]) * nx + (p[1] - p_then[1]) * ny + (p[2] - p_then[2]) * nz)
             if motion.moved(state) + moved_then + travel <= 0.5 * self._band:
                 return self._near_nodes
             motion.reset(state)  # this wall's list ran out: a new reference for every wall sharing it
         elif motion.x_ref is None:
             motion.reset(state)
-        self._listed = (motion.epoch, motion.moved(state), p.copy())
+        self._listed = (motion.epoch, motion.moved(state), p)
         self._relist = True
         return self._every
 
@@ -369,10 +369,11 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
                 self.k, self.friction, self.cap, self.ft, state.force, self.gap)
             self._FD += dissipated
             self._track_reach()
-        else:  # the reach is tracked in the kernel
+        else:  # the reach is tracked in the kernel; the plane's point in floats (the same sums)
             nx, ny, nz = self._normal_floats
+            q = (float(p[0]), float(p[1]), float(p[2]))
             rx, ry, rz, energy, gmin, grown = wall_kernels.wall_frictionless(
-                self._candidates(state, p), self.nodes, state.x, float(p[0]), float(p[1]), float(p[2]), nx, ny, nz,
+                self._candidates(state, q), self.nodes, state.x, q[0], q[1], q[2], nx, ny, nz,
                 self.k, state.force, self.gap, self.near, self.reach)
             self._grown = self._grown or grown > 0
             if self._relist:  # the nodes near the wall, from this apply's gaps of every node
