@@ -18,8 +18,10 @@ element kernel (``*_all_in_over_element``, the issue-15 target <= 1.5) on exactl
 material state. Both figures report the plastic fraction of the elements at the end.
 
 (Before 2026-12-15 the whole step pressed a top wall 1 % over 1e-4 s: its 200 steps moved the
-wall 2e-4 of the height and stayed elastic, while the kernel's elements were 99.5 % plastic,
-so the "whole step" read less than the kernel alone: 124 against 168 ns on an idle machine.)
+wall 2e-4 of the height and stayed elastic, while the kernel's elements were 99.5 % plastic;
+and the kernel's 10-step blocks each paid a Lanczos increment estimate (``perf.elements``). So
+the "whole step" read less than the kernel alone: 124 against 168 ns on an idle machine.
+docs/performance.md, "Kernel and whole step measured on the same work".)
 
 The Morton order is made here, not by mpfem: nodes sorted by the bit-interleaved code of
 their coordinates quantised to ``MORTON_BITS`` bits per axis, elements then sorted by their
