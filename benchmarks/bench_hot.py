@@ -184,8 +184,8 @@ def ab(at_step: int) -> dict:
                 for _ in range(CALLS[key]):
                     fn()
                 samples[key][j].append(1e6 * (time.process_time() - c0) / CALLS[key])
-    out = {key: {"before_cpu_us": statistics.median(a), "after_cpu_us": statistics.median(b), "same_bits": same.get(key)}
-           for key, (a, b) in samples.items()}
+    out = {key: {"before_cpu_us": statistics.median(a), "after_cpu_us": statistics.median(b),
+                 "same_bits": same.get(key)} for key, (a, b) in samples.items()}
     return {"at_step": at_step, "per_call": out, "loadavg": list(os.getloadavg())}
 
 
@@ -208,8 +208,8 @@ def main() -> None:
         return
     if "profile" in out:
         p = out["profile"]
-        print(f"{p['steps']} steps, {p['tets']} tets, {p['threads']} thread(s): wall {p['wall_s']:.1f} s, CPU {p['cpu_s']:.1f} s,"
-              f" element kernels {p['element_cpu_ns_per_element_step']:.0f} CPU ns per element-step, all-in "
+        print(f"{p['steps']} steps, {p['tets']} tets, {p['threads']} thread(s): wall {p['wall_s']:.1f} s, "
+              f"CPU {p['cpu_s']:.1f} s, element kernels {p['element_cpu_ns_per_element_step']:.0f} CPU ns per element-step, all-in "
               f"{p['all_in_cpu_ns_per_element_step']:.0f} ({p['cpu_all_in_over_element']:.2f}x), load {p['loadavg']}")
         for k, v in p["pieces"].items():
             print(f"  {k:24s} CPU {v['cpu_s']:8.3f} s  wall {v['wall_s']:8.3f} s  calls {v['calls']:7d}")
@@ -217,7 +217,8 @@ def main() -> None:
         a = out["ab"]
         print(f"at step {a['at_step']}, CPU us per call (median of {ROUNDS}), load {a['loadavg']}:")
         for k, v in a["per_call"].items():
-            print(f"  {k:18s} before {v['before_cpu_us']:9.1f}  after {v['after_cpu_us']:9.1f}  same bits: {v['same_bits']}")
+            print(f"  {k:18s} before {v['before_cpu_us']:9.1f}  after {v['after_cpu_us']:9.1f}  "
+                  f"same bits: {v['same_bits']}")
 
 
 if __name__ == "__main__":
