@@ -210,7 +210,8 @@ def main() -> None:
         p = out["profile"]
         print(f"{p['steps']} steps, {p['tets']} tets, {p['threads']} thread(s): wall {p['wall_s']:.1f} s, "
               f"CPU {p['cpu_s']:.1f} s, element kernels {p['element_cpu_ns_per_element_step']:.0f} CPU ns per "
-              f"element-step, all-in {p['all_in_cpu_ns_per_element_step']:.0f} ({p['cpu_all_in_over_element']:.2f}x), load {p['loadavg']}")
+              f"element-step, all-in {p['all_in_cpu_ns_per_element_step']:.0f} "
+              f"({p['cpu_all_in_over_element']:.2f}x), load {p['loadavg']}")
         for k, v in p["pieces"].items():
             print(f"  {k:24s} CPU {v['cpu_s']:8.3f} s  wall {v['wall_s']:8.3f} s  calls {v['calls']:7d}")
     if "ab" in out:
