@@ -180,6 +180,34 @@ def test_energy_check_does_not_fire_on_round_off_at_the_first_step():
     assert s["energy_balance_error"] < 1e-3
 
 
+def test_energy_check_needs_the_blow_up_to_persist(monkeypatch):
+    """A blow-up is the balance error above half the energy scale at ENERGY_BLOWUP_CHECKS checks
+    in a row (an unstable increment grows it by decades from one check to the next). A single
+    crossing that falls back - a packing's first impact, when the energies jump from round-off
+    to 1e-5 mJ within a few increments - is no blow-up; an error that stays up is. Driven through
+    Simulation._check_energy with the energies given, so each branch is seen once."""
+    from mpfem.solver.simulation import ENERGY_BLOWUP_CHECKS, ENERGY_CHECK_MIN_STEPS, Simulation, _History
+
+    class _State:
+        step, t = 10 * ENERGY_CHECK_MIN_STEPS, 0.0
+
+    sim = Simulation.__new__(Simulation)
+    sim.out_dir = None
+    monkeypatch.setattr(sim, "_worst_node", lambda state: "node 0", raising=False)
+    monkeypatch.setattr(sim, "_dt_cause", lambda: "a test", raising=False)
+    hist = _History.__new__(_History)
+    hist.energy_scale, hist.blowup_checks = 0.0, 0
+    calm = {"ALLIE": 1.0, "ALLKE": 0.0, "ALLWK": 1.0, "ETOTAL": 1e-6}
+    burst = {"ALLIE": 1.0, "ALLKE": 0.0, "ALLWK": 1.0, "ETOTAL": 0.9}
+    sim._check_energy(_State, burst, 0.0, hist, [])  # one crossing: nothing raised
+    sim._check_energy(_State, calm, 0.0, hist, [])  # it fell back: the count restarts
+    assert hist.blowup_checks == 0
+    for _ in range(ENERGY_BLOWUP_CHECKS - 1):
+        sim._check_energy(_State, burst, 0.0, hist, [])
+    with pytest.raises(InstabilityError, match="energy blow-up"):
+        sim._check_energy(_State, burst, 0.0, hist, [])
+
+
 def test_initial_overlap_is_refused_before_the_first_step():
     """A block sunk 0.05 mm into its base: an InputError that names the overlap and the options,
     before any step; 'shrink' refuses it too (clearing it would shrink the parts by 15 %,

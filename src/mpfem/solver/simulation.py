@@ -37,6 +37,13 @@ ENERGY_KEYS = ("ALLKE", "ALLIE", "ALLPD", "ALLVD", "ALLWK", "ALLCE", "ALLFD", "E
 #: An energy balance error above this fraction of the energy scale is an instability, not an
 #: inaccuracy: no stable explicit run gets anywhere near it.
 ENERGY_BLOWUP_FRACTION = 0.5
+#: A blow-up is the error above ENERGY_BLOWUP_FRACTION at this many checks in a row: an unstable
+#: increment grows the error by orders of magnitude from one check to the next, while the first
+#: impact of a packing (energies ~1e-8 mJ that jump by three decades within a few increments, the
+#: scale catching up with the work only a check later) can cross it once and fall back (measured:
+#: 50 periodic granules, SR 2/3: 1.9e-8 mJ against a scale of 3.3e-8 mJ at step 725, then 3e-5
+#: of the scale 25 steps on).
+ENERGY_BLOWUP_CHECKS = 2
 #: Energy balance is checked at least this often (steps) for blow-up...
 ENERGY_CHECK_EVERY = 25
 #: ... from this step on: before, the energies are round-off sized and their ratio means nothing
@@ -194,6 +201,7 @@ class Simulation:
                      "last_checkpoint": self._last_checkpoint, "dt_ratio": getattr(self, "_dt_ratio", 0.0),
                      "dt_first": getattr(self, "_dt_first", None)},
             "history": {"time": np.asarray(hist.time), "dt": np.asarray(hist.dt), "energy_scale": hist.energy_scale,
+                        "blowup_checks": hist.blowup_checks,
                         "energy": {k: np.asarray(v) for k, v in hist.energy.items()},
                         "records": {name: {k: np.asarray(v) for k, v in rec.items()}
                                     for name, rec in hist.records.items()}},
@@ -232,6 +240,7 @@ class Simulation:
             self._dt_first = s["dt_first"]
         h = saved["history"]
         hist.time, hist.dt, hist.energy_scale = list(h["time"]), list(h["dt"]), h["energy_scale"]
+        hist.blowup_checks = int(h.get("blowup_checks", 0))
         hist.energy = {k: list(v) for k, v in h["energy"].items()}
         hist.records = {name: {k: list(v) for k, v in rec.items()} for name, rec in h["records"].items()}
         for t in self.terms:
@@ -370,7 +379,9 @@ class Simulation:
         hist.energy_scale = scale
         err = abs(energies["ETOTAL"] - e0)
         finite = all(math.isfinite(v) for v in energies.values())
-        if not finite or (scale > 0 and err > ENERGY_BLOWUP_FRACTION * scale and state.step >= ENERGY_CHECK_MIN_STEPS):
+        above = scale > 0 and err > ENERGY_BLOWUP_FRACTION * scale and state.step >= ENERGY_CHECK_MIN_STEPS
+        hist.blowup_checks = hist.blowup_checks + 1 if above else 0
+        if not finite or hist.blowup_checks >= ENERGY_BLOWUP_CHECKS:
             where = self._worst_node(state)
             self._raise(state, "energy blow-up", where,
                         f"energy balance error {err:.3g} mJ against an energy scale of {scale:.3g} mJ; "
@@ -629,6 +640,8 @@ class _History:
         self.energy = {k: [] for k in ENERGY_KEYS}
         self.records: dict[str, dict[str, list]] = {t.name: {} for t in terms}
         self.energy_scale = 0.0
+        #: consecutive energy checks with the error above ENERGY_BLOWUP_FRACTION of the scale
+        self.blowup_checks = 0
 
     def energies(self, state: State) -> dict[str, float]:
         """Energies at t; the on-step velocity is v(t) = v(t - dt/2) + dt/2 f(t) / m."""
