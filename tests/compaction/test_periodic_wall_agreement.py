@@ -15,6 +15,12 @@ wall cell keeps the sphere's symmetry to round-off, but the periodic cell does n
 a vertex pressed on its mirror vertex (the poles) picks one of the tied nearest facets and pushes
 along its tilted normal, and the frictionless sphere turns, an instability of the periodic
 self-contact (docs/contact.md "Walls as mirrors", "The mirror-symmetric sphere").
+
+In the mesh (docs/contact.md "Convergence in the mesh"): the axial stresses of the two cells agree
+within 2 % from mesh 0.15 mm on; the lateral ones only from 0.075 mm (radius / 6.7): at the lattice
+packing's default mesh (radius / 4) they differ by 5.6 %, and that difference follows the sphere's
+turn (it falls to 1.0 % on the symmetric sphere with the periodic rotation held), which falls with
+the mesh but not in step with it.
 """
 
 import math
@@ -23,6 +29,7 @@ import numpy as np
 import pytest
 
 from mpfem.compaction.cell import COMPACTION_PENALTY_SCALE, CompactionSpec, CompactionTest
+from mpfem.compaction.periodic import CONTACT_MASTER_STIFFNESS
 from mpfem.contact.penalty import ParticleContact, _Probe
 from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR, RigidWall
 from mpfem.material import Elastic
@@ -168,26 +175,79 @@ def _difference(runs, key: str, start: float, periodic: str = "periodic") -> flo
     return float(np.max(np.abs(diff)) / w[key][-1])
 
 
-@pytest.mark.slow
-def test_one_sphere_cells_agree_within_2_percent_at_the_shipped_defaults():
-    """Issue 14: one frictionless sphere (mesh 0.15 mm), closed die to height 0.6 x spacing, the
-    shipped penalty scales (contact 1, walls at the mirror scale 2): the axial Cauchy stress of
-    the two cells agrees within 2 % of the wall cell's final value at every strain from 5 % on.
-    Measured 0.9-1.2 % (3.7 % with the walls at 1, the periodic cell stiffer and more so as the
-    load grows). What is left is ringing along the path (the signed difference changes sign)
-    and the meshes: the image meets the sphere's opposite cap, not a mirrored copy, and the
-    mirror rule holds for the facets' average. 2 %: the issue's figure. The lateral stress, 3x
-    smaller, comes from patches that stay small and curved until late, where the mirror rule is
-    not exact: measured 3.7 % of its final value at the last session's defaults, 2.3 % at
-    5c3cd55 (1.1 % axial, final 81.7 / 80.7 MPa); 7.4 % with the walls at 1; 5 % of its own
-    final value. Both spheres turn (gmsh's ball is not symmetric): 0.24 rad in the periodic
-    cell, 0.05 rad between the walls, so this agreement does not rest on the cells' symmetry
-    (the symmetric-sphere tests below)."""
-    runs = _runs(0.15, 20)
+#: The lattice packing's default mesh (lattice_packing's mesh_size None: radius / 4, 0.125 mm here).
+DEFAULT_MESH = None
+#: A finer mesh (mm, radius / 6.7) for the convergence test: 1 343 nodes, both cells about 20 s CPU
+#: (50 s wall on the loaded 2-core machine) against about 8 s at the default mesh.
+FINE_MESH = 0.075
+
+
+@pytest.fixture(scope="module")
+def default_mesh_runs():
+    """The gmsh ball at the lattice packing's default mesh, closed die to height 0.6, shipped
+    defaults, frictionless: the periodic cell and the wall cell."""
+    return _runs(DEFAULT_MESH, 20)
+
+
+def test_one_sphere_cells_agree_axially_within_2_percent_at_the_lattice_default_mesh(default_mesh_runs):
+    """Issue 14: one frictionless sphere (gmsh ball at the lattice default mesh, radius / 4),
+    closed die to height 0.6 x spacing, the shipped penalty scales (contact 1, walls at the mirror
+    scale 2), the periodic cell's nodal master stiffness: the axial Cauchy stress of the two cells
+    agrees within 2 % of the wall cell's final value at every strain from 5 % on. 2 %: the
+    issue's figure. Measured in the mesh (largest |periodic - walls| from 5 % strain on, % of the
+    wall cell's final value; "perturbed": the sphere's nodes moved by 1e-9 R at random, which
+    breaks the gmsh ball's exact ties; turn: _rotation at the end; held: the periodic sphere's
+    rotation held, _HoldRotation, the wall cell free):
+
+    =========== ===== ======= =================== ================== ============
+    mesh (mm)   nodes Sigma_a Sigma_r (perturbed) turn periodic/walls Sigma_r held
+    =========== ===== ======= =================== ================== ============
+    0.2         118   4.6     7.2                 0.41 / 0.22        -
+    0.15        258   0.99    3.0 (2.5)           0.31 / 0.061       1.8
+    0.125 dflt  388   0.70    5.6 (6.5)           0.17 / 0.10        2.8
+    0.1         661   0.36    2.6 (1.9)           0.11 / 0.035       1.0
+    0.075       1343  0.40    0.73 (0.73)         0.049 / 0.012      0.68
+    0.06        2561  0.34    0.44                0.029 / 0.0044     -
+    =========== ===== ======= =================== ================== ============
+
+    The axial agreement is within 2 % from mesh 0.15 on and falls with the mesh; the lateral one
+    is not within 2 % at the default mesh (the xfail below): it is largest at the end of the path
+    (periodic lower) and follows the sphere's turn, which falls with the mesh but not in step
+    (docs/contact.md "Walls as mirrors", "Convergence in the mesh")."""
+    runs = default_mesh_runs
     for cell in runs:
         assert runs[cell].summary["stopped_by"] == "programme completed"
     assert _difference(runs, "Sigma_a", 0.05) < 0.02
-    assert _difference(runs, "Sigma_r", 0.05) < 0.05
+
+
+@pytest.mark.xfail(strict=True, reason="the frictionless sphere turns, 0.17 rad in the periodic cell and 0.10 rad "
+                                       "between the walls at the default mesh: lateral stress 5.6 % (6.5 % "
+                                       "perturbed; docs/contact.md 'Convergence in the mesh')")
+def test_one_sphere_cells_agree_laterally_within_2_percent_at_the_lattice_default_mesh(default_mesh_runs):
+    """Issue 14's claim for the lateral Cauchy stress at the same runs as above: within 2 % of the
+    wall cell's final value from 5 % strain on. Measured 5.6 % (6.5 % with the sphere's nodes
+    moved by 1e-9 R), the periodic cell lower at the end of the path. Not cap-against-cap
+    faceting alone: on the mirror-symmetric sphere at this mesh, with the periodic sphere's
+    rotation held (the wall cell does not turn), the lateral stresses agree to 1.0 %. The gmsh
+    ball turns in both cells (0.17 / 0.10 rad); holding the periodic one alone leaves 2.8 %.
+    Tolerance 2 %, the issue's."""
+    assert _difference(default_mesh_runs, "Sigma_r", 0.05) < 0.02
+
+
+@pytest.mark.slow
+def test_one_sphere_cells_agree_within_2_percent_on_a_finer_mesh(default_mesh_runs):
+    """The walls-vs-periodic difference is a discretisation error and falls with the mesh: the
+    same runs at mesh 0.075 mm (radius / 6.7): axial and lateral Cauchy stress within 2 % of the
+    wall cell's final value from 5 % strain on (measured 0.40 % and 0.73 %, the same with the
+    nodes moved by 1e-9 R; 0.34 % / 0.44 % at 0.06), and the periodic sphere turns less than at
+    the default mesh (measured 0.049 against 0.17 rad; the symmetric problem has no rotation,
+    so the turn is an error of the discretisation too). 2 %: the issue's figure."""
+    runs = _runs(FINE_MESH, 20)
+    for cell in runs:
+        assert runs[cell].summary["stopped_by"] == "programme completed"
+    assert _difference(runs, "Sigma_a", 0.05) < 0.02
+    assert _difference(runs, "Sigma_r", 0.05) < 0.02
+    assert _rotation(runs["periodic"]) < _rotation(default_mesh_runs["periodic"])
 
 
 @pytest.mark.xfail(strict=True, reason="the nearest-facet rule picks one of the tied facets at a vertex: "
@@ -196,12 +256,14 @@ def test_a_pole_pressed_on_its_mirror_pole_is_pushed_along_the_mirror_normal():
     """The mirror-symmetric sphere (mesh 0.15 mm) against its periodic image along z at overlap
     0.01 mm, which is its mirror image across z = R - d/2: the configuration is invariant under
     x -> -x and y -> -y about the sphere's axis, so the net contact force on the sphere has no x
-    or y component (symmetry) and no torque. The two-pass contact breaks it: the pole node lies
-    inside the image's pole, equally far from the facets around it, and the nearest-facet rule
-    (ties to the lower index) pushes it along one tilted facet normal; the reaction of the other
-    pass lands on another facet: measured 0.73 N sideways of 5.56 N (13 %), 0.36 N mm of torque,
-    on each of the three axes' poles alike: a seed of the periodic sphere's turn below, not its
-    cause (with a tie-symmetric nearest facet the sphere still turns: docs/contact.md).
+    or y component (symmetry) and no torque. The two-pass contact of the periodic cell (its
+    nodal master stiffness) breaks it: the pole node lies inside the image's pole, equally far
+    from the facets around it, and the nearest-facet rule (ties to the lower index) pushes it
+    along one tilted facet normal; the reaction of the other pass lands on another facet:
+    measured 0.59 N sideways of 4.50 N (13 %), 0.29 N mm of torque (0.73 of 5.56 N with the
+    facet rule: the direction is the nearest facet's either way). The same probe along y gives
+    3.6 %, along x none, and at mesh 0.125 none on any axis (1e-3 of F R of torque), where the
+    free periodic sphere still turns 0.19 rad: a seed of the turn, not its cause (docs/contact.md).
     1e-9: round-off of the summed forces, the symmetric case's expectation."""
     R, d = 0.5, 0.01
     mesh = sphere(R, 0.15, symmetric=True)
@@ -209,7 +271,7 @@ def test_a_pole_pressed_on_its_mirror_pole_is_pushed_along_the_mirror_normal():
     mirrored = mesh.points * np.array([1.0, 1.0, -1.0]) + np.array([0.0, 0.0, 2.0 * R - d])
     assert np.abs(np.sort(image.points, axis=0) - np.sort(mirrored, axis=0)).max() < 1e-12  # image = mirror
     pair = build_model([PartInput("a", mesh, MAT, "tet4"), PartInput("b", image, MAT, "tet4")])
-    contact = ParticleContact(penalty_scale=COMPACTION_PENALTY_SCALE)
+    contact = ParticleContact(penalty_scale=COMPACTION_PENALTY_SCALE, master_stiffness=CONTACT_MASTER_STIFFNESS)
     contact.bind(pair)
     state = _Probe(pair.geometry.X)
     contact.apply(pair, state)
@@ -223,31 +285,31 @@ def test_a_pole_pressed_on_its_mirror_pole_is_pushed_along_the_mirror_normal():
 
 @pytest.fixture(scope="module")
 def symmetric_runs():
-    """The mirror-symmetric sphere (mesh 0.15 mm), closed die to height 0.6, shipped defaults:
-    the wall cell, the periodic cell, and the periodic cell with the sphere's rotation held."""
-    return _runs(0.15, 20, symmetric=True, cells=("walls", "periodic", "periodic-held"))
+    """The mirror-symmetric sphere at the lattice default mesh (radius / 4), closed die to height
+    0.6, shipped defaults: the wall cell, the periodic cell, and the periodic cell with the
+    sphere's rotation held."""
+    return _runs(DEFAULT_MESH, 20, symmetric=True, cells=("walls", "periodic", "periodic-held"))
 
 
 @pytest.mark.slow
 def test_symmetric_sphere_cells_agree_within_2_percent_when_the_sphere_does_not_turn(symmetric_runs):
     """Issue 14 with the mirror-symmetric sphere: the wall cell keeps the sphere's mirror symmetry
-    by itself (rotation measured 0 to 1e-6 rad: the walls push along their normals), and so does
-    the periodic cell when its rigid rotation is held (_HoldRotation; symmetry forbids the
-    rotation, but the periodic self-contact is unstable to it and the tie at the poles, the
-    xfail above, seeds it). Then the axial and the
-    lateral Cauchy stress of the two cells agree within 2 % of the wall cell's final value at every
-    strain from 5 % on: measured 0.51 % (Σ_a) and 0.93 % (Σ_r). What is left is the wall
-    against the two-pass contact on facets (docs/contact.md: per face 0.74-1.03 of the wall's
-    force along the path) and ringing. 2 %: the issue's figure. Rotations: the wall cell's 1e-6
-    rad (round-off; measured 0), the held periodic cell's 5e-3 rad (measured 7e-4; the free one
-    turns 0.15 rad). The energy balance is asserted on the wall cell only: the periodic cell
-    drifts by 1.6 % (free) and 2.9 % (held) of its largest energy here, the periodic contact's
-    open question (pinc, issue 14), not the hold's (its power -alpha . L vanishes with L)."""
+    by itself (rotation measured 2e-8 rad: the walls push along their normals), and so does the
+    periodic cell when its rigid rotation is held (_HoldRotation; symmetry forbids the rotation,
+    but the periodic self-contact is unstable to it). Then the axial and the lateral Cauchy
+    stress of the two cells agree within 2 % of the wall cell's final value at every strain from
+    5 % on: measured 0.40 % (Σ_a) and 1.02 % (Σ_r) at the default mesh; 0.24 / 0.86 % at mesh
+    0.15, 0.57 / 0.66 % at 0.1. What is left is the wall against the two-pass contact on facets
+    (docs/contact.md: per face 0.74-1.03 of the wall's force along the path) and ringing. 2 %:
+    the issue's figure. Rotations: the wall cell's 1e-6 rad (round-off; measured 2e-8), the held
+    periodic cell's 5e-3 rad (measured 3.7e-4; the free one turns 0.19 rad). Energy balance,
+    every cell (ETOTAL drift over the run's largest energy, 1 %, the suite's bound for contact
+    runs): measured 5e-7 (walls), 5e-5 (periodic), 1.1e-5 (held; the hold's power -alpha . L
+    vanishes with L)."""
     runs = symmetric_runs
     for cell in runs:
         assert runs[cell].summary["stopped_by"] == "programme completed"
-    # ETOTAL drift over the run's largest energy: 1 %, the suite's bound for contact runs
-    assert abs(runs["walls"].summary["energy_balance_error"]) < 0.01
+        assert abs(runs[cell].summary["energy_balance_error"]) < 0.01
     assert _rotation(runs["walls"]) < 1e-6
     assert _rotation(runs["periodic-held"]) < 5e-3
     assert _difference(runs, "Sigma_a", 0.05, "periodic-held") < 0.02
@@ -255,14 +317,15 @@ def test_symmetric_sphere_cells_agree_within_2_percent_when_the_sphere_does_not_
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the periodic cell's sphere turns (0.15 rad by height 0.6): lateral stress "
-                                       "6.2 %, axial 2.2 % (docs/contact.md)")
+@pytest.mark.xfail(strict=True, reason="the periodic cell's sphere turns (0.19 rad by height 0.6): lateral stress "
+                                       "4.3 %, axial 0.85 % (docs/contact.md)")
 def test_symmetric_sphere_cells_agree_within_2_percent_at_the_shipped_defaults(symmetric_runs):
-    """Issue 14's claim with the mirror-symmetric sphere and nothing held: the periodic cell's
-    frictionless sphere turns (0.011 rad at 2 % strain; 0.15 rad at the end here, 0.27 rad with
-    history_every 50: the turn grows from the contact's asymmetry and its course is chaotic)
-    while the wall cell's does not, and the cells then differ by 2.2 % (Σ_a) and 6.2 % (Σ_r) of
-    the final values. Tolerance 2 %, the issue's."""
+    """Issue 14's claim with the mirror-symmetric sphere at the default mesh and nothing held: the
+    periodic cell's frictionless sphere turns (0.19 rad at the end) while the wall cell's does
+    not, and the cells then differ by 0.85 % (Σ_a) and 4.3 % (Σ_r, 3.7 % with the nodes moved by
+    1e-9 R) of the final values. In the mesh (Σ_a / Σ_r, turn): 0.2 mm 4.3 / 14.1 %, 0.20 rad;
+    0.15 mm 1.6 / 4.2 %, 0.25 rad; 0.1 mm 0.40 / 3.8 %, 0.065 rad; 0.075 mm 0.37 / 1.3 %,
+    0.056 rad. Tolerance 2 %, the issue's."""
     runs = symmetric_runs
     assert _difference(runs, "Sigma_a", 0.05) < 0.02
     assert _difference(runs, "Sigma_r", 0.05) < 0.02
