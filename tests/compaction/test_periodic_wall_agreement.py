@@ -18,7 +18,7 @@ self-contact (docs/contact.md "Walls as mirrors", "The mirror-symmetric sphere")
 
 In the mesh (docs/contact.md "Convergence in the mesh"): the axial stresses of the two cells agree
 within 2 % from mesh 0.15 mm on; the lateral ones only from 0.075 mm (radius / 6.7): at the lattice
-packing's default mesh (radius / 4) they differ by 5.6 %, and that difference follows the sphere's
+packing's default mesh (radius / 4) they differ by 5.6 %, and that difference is mostly the sphere's
 turn (it falls to 1.0 % on the symmetric sphere with the periodic rotation held), which falls with
 the mesh but not in step with it.
 """
@@ -212,7 +212,7 @@ def test_one_sphere_cells_agree_axially_within_2_percent_at_the_lattice_default_
 
     The axial agreement is within 2 % from mesh 0.15 on and falls with the mesh; the lateral one
     is not within 2 % at the default mesh (the xfail below): it is largest at the end of the path
-    (periodic lower) and follows the sphere's turn, which falls with the mesh but not in step
+    (periodic lower) and is mostly the sphere's turn, which falls with the mesh but not in step
     (docs/contact.md "Walls as mirrors", "Convergence in the mesh")."""
     runs = default_mesh_runs
     for cell in runs:
@@ -226,11 +226,12 @@ def test_one_sphere_cells_agree_axially_within_2_percent_at_the_lattice_default_
 def test_one_sphere_cells_agree_laterally_within_2_percent_at_the_lattice_default_mesh(default_mesh_runs):
     """Issue 14's claim for the lateral Cauchy stress at the same runs as above: within 2 % of the
     wall cell's final value from 5 % strain on. Measured 5.6 % (6.5 % with the sphere's nodes
-    moved by 1e-9 R), the periodic cell lower at the end of the path. Not cap-against-cap
-    faceting alone: on the mirror-symmetric sphere at this mesh, with the periodic sphere's
-    rotation held (the wall cell does not turn), the lateral stresses agree to 1.0 %. The gmsh
-    ball turns in both cells (0.17 / 0.10 rad); holding the periodic one alone leaves 2.8 %.
-    Tolerance 2 %, the issue's."""
+    moved by 1e-9 R), the periodic cell lower at the end of the path. Mostly the turn, not
+    cap-against-cap faceting: on the mirror-symmetric sphere at this mesh, with the periodic
+    sphere's rotation held (the wall cell does not turn), the lateral stresses agree to 1.0 %.
+    The gmsh ball turns in both cells (0.17 / 0.10 rad); holding the periodic one alone leaves
+    2.8 %, holding both 2.1 % (its image meets a differently faceted cap). Tolerance 2 %, the
+    issue's."""
     assert _difference(default_mesh_runs, "Sigma_r", 0.05) < 0.02
 
 
