@@ -689,7 +689,7 @@ def tet_volumes6(tets, x, out):
     components a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0; einsum's two-lane sum of a length-3
     dot, (d1x c0 + d1z c2) + d1y c1), without fused multiply-adds: the history's solid volume
     (``compaction.programme.current_solid_volume``) keeps the bits of that numpy expression at a
-    fraction of its memory traffic (tests/solver/test_kernels_volume.py: equal to 1 ulp-level
+    fraction of its memory traffic (tests/contact/test_wall_near_nodes.py: equal to 1 ulp-level
     round-off wherever numpy sums in another order)."""
     for e in prange(tets.shape[0]):
         n0 = tets[e, 0]
