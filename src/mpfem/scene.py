@@ -34,7 +34,7 @@ SHRINK_ROUNDS = 20
 #: packing (its density, its contacts) is no longer small against what the run measures.
 MAX_SHRINK = 0.01
 _OUTPUT_KEYS = {"dir", "history_every", "fields_every"}
-_CONTACT_KEYS = {"friction", "penalty_scale", "tau_max", "skin", "pairs", "stiffness"}
+_CONTACT_KEYS = {"friction", "penalty_scale", "tau_max", "skin", "pairs", "stiffness", "master_stiffness"}
 _TOP_KEYS = {"material", "part", "wall", "solver", "output", "contact", "cylinder"}
 
 
@@ -109,6 +109,7 @@ class ContactSpec:
     skin: float | None = None
     pairs: list | None = None
     stiffness: str = "geometric"
+    master_stiffness: str = "nodal"  # contact.penalty.DEFAULT_MASTER_STIFFNESS, or "facet"
 
 
 @dataclass
@@ -238,7 +239,8 @@ class Scene:
 
         c = self.contact
         kwargs = {k: getattr(c, k) for k in ("penalty_scale", "tau_max", "skin") if getattr(c, k) is not None}
-        return ParticleContact(friction=c.friction, pairs=c.pairs, stiffness=c.stiffness, **kwargs)
+        return ParticleContact(friction=c.friction, pairs=c.pairs, stiffness=c.stiffness,
+                               master_stiffness=c.master_stiffness, **kwargs)
 
     def build_terms(self) -> list:
         from mpfem.contact.walls import DEFAULT_WALL_PENALTY_SCALE, CylinderWall, RigidWall, WallMotion
@@ -361,6 +363,13 @@ def _stiffness(d, where):
         raise InputError(f"{where}.stiffness", f"must be one of {list(STIFFNESS_KINDS)}, got {kind!r}",
                          '"geometric" (k = f K A^2 / V) or "mass" (k = s m / dt^2, contact never cuts the increment)')
     return kind
+
+
+def _master_stiffness(c):
+    """The master side's stiffness of a contact pair: "nodal" (the default) or "facet"."""
+    from mpfem.contact.penalty import DEFAULT_MASTER_STIFFNESS, MASTER_STIFFNESS_KINDS
+
+    return _string(c, "master_stiffness", "contact", DEFAULT_MASTER_STIFFNESS, MASTER_STIFFNESS_KINDS)
 
 
 def _penalty_scale(d, where):
@@ -714,7 +723,7 @@ def _contact(c, part_names):
     return ContactSpec(friction=friction, penalty_scale=_penalty_scale(c, "contact"),
                        tau_max=_number(c, "tau_max", "contact", positive=True),
                        skin=_number(c, "skin", "contact", positive=True, length=True), pairs=pairs,
-                       stiffness=_stiffness(c, "contact"))
+                       stiffness=_stiffness(c, "contact"), master_stiffness=_master_stiffness(c))
 
 
 def _mesh_of(p: PartSpec):

@@ -36,6 +36,9 @@ SAME_PHYSICS_RTOL = 1e-12
 #: identified one (commit 9b8a824: 2.004588232815528 with the other two changes undone; with
 #: all three, 2.061469531419171), then the re-identified one (after the mirror walls; measured on
 #: the merged defaults, the final Sigma_a of this 2x2x1 run: 2.040681117915806, density unchanged).
+#: The nodal master stiffness as the default (contact.penalty.DEFAULT_MASTER_STIFFNESS, h-nodal)
+#: leaves both to the bit: no particle pair closes in this run (measured: coordination 0,
+#: contact penetration 0; the four granules touch only the walls).
 SINGLE_MATERIAL_SIGMA_A = 2.040681117915806
 SINGLE_MATERIAL_DENSITY = 0.5170159194434132
 

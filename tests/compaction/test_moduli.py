@@ -151,8 +151,8 @@ def test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe():
     within 10 % (the axis-to-axis scatter averaged over three axes). The periodic cell's shear
     block is not checked here: a frictionless sc lattice resists shear only through its
     pre-stress (a free-rotation mode; test_elastic_cube_filling_the_periodic_cell_gives_the_
-    continuum_shear_modulus checks G). Measured at the shipped defaults (the periodic cell's nodal
-    master stiffness, compaction.periodic.CONTACT_MASTER_STIFFNESS): walls C = [[354, 66, 72],
+    continuum_shear_modulus checks G). Measured at the shipped defaults (the nodal
+    master stiffness, contact.penalty.DEFAULT_MASTER_STIFFNESS, in the periodic cell): walls C = [[354, 66, 72],
     [66, 264, 56], [71, 55, 318]], periodic [[339, 69, 71], [69, 306, 67], [71, 67, 325]] MPa;
     bulk 1322 / 1383 (4.6 %), mean diagonal 312 / 323 (3.6 %), mean off-diagonal 64.3 / 68.7
     (6.8 %); asymmetry 0.42 % / 0.20 %, relaxation 6.5e-7 / 9.3e-7 (before the fix the periodic

@@ -293,7 +293,7 @@ def test_one_sphere_pressed_on_its_own_images_keeps_the_energy_balance(sc_packin
     few loaded nodes on the images' facet edges. Invariant: ETOTAL = ALLKE + ALLIE + ALLVD + ALLCE
     - ALLWK stays at its start (the work of the cell, F : dH, booked by the periodic term),
     within 1 % of the work (the solver's warning level). Measured: 0.08 % with the nodal master
-    stiffness (compaction.periodic.CONTACT_MASTER_STIFFNESS); 10 % with the facet rule, whose
+    stiffness (contact.penalty.DEFAULT_MASTER_STIFFNESS); 10 % with the facet rule, whose
     springs jumped at those edges (docs/compaction.md "The moduli probe")."""
     spec = CompactionSpec(cell="periodic", steps=[{"path": "iso", "to_strain": 0.08, "duration": 3e-3}],
                           model="elastic", friction=0.0, history_every=100)

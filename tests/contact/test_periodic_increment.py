@@ -82,14 +82,31 @@ def test_nodal_master_stiffness_is_continuous_across_the_masters_edges(coarse_sp
     assert jumps(k_nodal).max() < 0.01
 
 
+def test_master_stiffness_defaults_to_nodal_everywhere_and_facet_stays_an_option():
+    """The one rule for every contact: the term's default, a scene's [contact] without the key,
+    and the compaction cell's scene are "nodal"; "facet" is accepted (older results); another
+    value is an InputError naming the field (scene and term)."""
+    from mpfem.compaction.cell import CompactionSpec, CompactionTest
+    from mpfem.errors import InputError
+    from mpfem.scene import _contact
+
+    assert ParticleContact().master_stiffness == "nodal"
+    assert _contact({}, ["a", "b"]).master_stiffness == "nodal"
+    assert _contact({"master_stiffness": "facet"}, ["a", "b"]).master_stiffness == "facet"
+    assert _contact(CompactionTest(CompactionSpec()).scene_dict()["contact"], ["a"]).master_stiffness == "nodal"
+    with pytest.raises(InputError, match="contact.master_stiffness"):
+        _contact({"master_stiffness": "edge"}, ["a", "b"])
+    with pytest.raises(InputError, match="contact.master_stiffness"):
+        ParticleContact(master_stiffness="edge")
+
+
 @pytest.fixture(scope="module")
 def squeezed_sphere():
     """One frictionless sphere (R 0.5, sc lattice, mesh 0.15, the probe's) in a periodic cell of edge 0.96:
     it overlaps its own images by 0.03-0.04 mm on every face (self-image pairs only), the periodic
     term bound and applied at rest, with the shipped compaction contact (penalty scale 1, the
-    periodic cell's nodal master stiffness)."""
+    default nodal master stiffness)."""
     from mpfem.compaction.cell import COMPACTION_PENALTY_SCALE, CompactionSpec, CompactionTest
-    from mpfem.compaction.periodic import CONTACT_MASTER_STIFFNESS
     from mpfem.mesh.lattice import lattice_packing
     from mpfem.scene import Scene
 
@@ -97,8 +114,7 @@ def squeezed_sphere():
     test = CompactionTest(CompactionSpec(cell="periodic", to_strain=0.1, model="elastic"), packing=packing)
     model = Scene.from_dict(test.scene_dict()).build_model()
     L = np.full(3, 0.96)
-    term = PeriodicContact(ParticleContact(penalty_scale=COMPACTION_PENALTY_SCALE,
-                                           master_stiffness=CONTACT_MASTER_STIFFNESS), lambda t: (L, np.zeros(3)))
+    term = PeriodicContact(ParticleContact(penalty_scale=COMPACTION_PENALTY_SCALE), lambda t: (L, np.zeros(3)))
     term.bind(model)
     state = new_state(model)
     term.apply(model, state)

@@ -324,7 +324,7 @@ class CompactionTest:
     def _periodic_simulation(self, model, scene, others):
         """The periodic cell (compaction.periodic): ghost-image contact, the homogenised stress
         for the programme, no walls."""
-        from mpfem.compaction.periodic import CONTACT_MASTER_STIFFNESS, PeriodicCell
+        from mpfem.compaction.periodic import PeriodicCell
         from mpfem.compaction.programme import ProgrammeControl
         from mpfem.contact.penalty import ParticleContact
         from mpfem.contact.periodic import PeriodicContact
@@ -332,7 +332,7 @@ class CompactionTest:
 
         s = self.spec
         cell = PeriodicCell(self.programme, self.lengths0, s.axial_axis)
-        options = {"friction": s.friction, "tau_max": s.tau_max, "master_stiffness": CONTACT_MASTER_STIFFNESS}
+        options = {"friction": s.friction, "tau_max": s.tau_max}
         if s.contact_penalty_scale is not None:
             options["penalty_scale"] = s.contact_penalty_scale
         contact = PeriodicContact(ParticleContact(**options), cell.geometry)

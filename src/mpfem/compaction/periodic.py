@@ -39,14 +39,6 @@ import math
 import numba as nb
 import numpy as np
 
-#: The particle contact's master stiffness in the periodic cell (``ParticleContact``'s
-#: ``master_stiffness``): "nodal", continuous across the master's edges. A particle pressed on its
-#: own image (a translate of its faceted surface) rests on a few nodes that sit on the image's
-#: edges; with the facet rule their force jumps there by the ratio of the two facets' springs at
-#: every increment (one sphere at mesh 0.15: 24 %), a chatter that drifted the energy balance by
-#: 10 % of the work over an iso loading and blew up in the moduli probe (docs/compaction.md).
-CONTACT_MASTER_STIFFNESS = "nodal"
-
 #: Central difference step of the cell's strain rate, as a fraction of the segment's duration
 #: (the strain is a smooth polynomial in time: the difference is exact to ~1e-12).
 RATE_STEP_FRACTION = 1.0e-6

@@ -100,6 +100,12 @@ STIFFNESS_KINDS = ("geometric", "mass")
 #: How the master side's stiffness of a pair is taken: "facet" k_t of the closest point's facet,
 #: "nodal" the closest point's interpolation of the facets' mean around each node (module docstring).
 MASTER_STIFFNESS_KINDS = ("facet", "nodal")
+#: The default: "nodal" everywhere (walls, die and periodic cells, scenes). The facet rule's
+#: spring jumps under round-off where a loaded node's closest point sits on a master edge (one
+#: sphere on its periodic image: 24 %, a chatter that drifted the energy balance by 10 % of the
+#: work); the nodal rule moves the Hertz pair by 0.004 points and the default compaction job's
+#: Sigma_a at rho 0.85 by 0.1 % (docs/contact.md, "Master stiffness"). "facet" reproduces older results.
+DEFAULT_MASTER_STIFFNESS = "nodal"
 
 #: Default s in k = s m / dt^2 (``stiffness="mass"``): LS-DYNA's SOFSCL default. One pair adds
 #: 2 s = 0.2 (with the row headroom 0.25) of 1/dt^2 to a node's k/m, against the 4/dt^2 of the
@@ -152,8 +158,8 @@ class ParticleContact(CheckpointedTerm):
              tributary area; None for no cap (Procopio & Zavaliangos: sigma_y / sqrt(3)).
     skin: broad-phase skin (mm); None for ``DEFAULT_SKIN_FRACTION`` of the median surface edge.
     pairs: [(part_a, part_b), ...] part names that may touch; None for every pair of parts.
-    master_stiffness: "facet" (default) or "nodal" (the master's stiffness continuous across its
-                      edges; module docstring).
+    master_stiffness: "nodal" (default, the master's stiffness continuous across its edges) or
+                      "facet" (k_t of the closest facet, the rule before 2026-12-15; module docstring).
     """
 
     name = "contact"
@@ -164,7 +170,7 @@ class ParticleContact(CheckpointedTerm):
 
     def __init__(self, friction: float = 0.0, penalty_scale: float | None = None,
                  tau_max: float | None = None, skin: float | None = None, pairs=None,
-                 stiffness: str = "geometric", master_stiffness: str = "facet"):
+                 stiffness: str = "geometric", master_stiffness: str = DEFAULT_MASTER_STIFFNESS):
         if master_stiffness not in MASTER_STIFFNESS_KINDS:
             raise InputError("contact.master_stiffness", f"must be one of {MASTER_STIFFNESS_KINDS}, got "
                              f"{master_stiffness!r}", '"facet" (k of the closest facet) or "nodal" (continuous)')
