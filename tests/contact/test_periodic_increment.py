@@ -84,9 +84,11 @@ def test_nodal_master_stiffness_is_continuous_across_the_masters_edges(coarse_sp
 
 def test_master_stiffness_defaults_to_nodal_everywhere_and_facet_stays_an_option():
     """The one rule for every contact: the term's default, a scene's [contact] without the key,
-    and the compaction cell's scene are "nodal"; "facet" is accepted (older results); another
-    value is an InputError naming the field (scene and term)."""
+    and the compaction cell's scene are "nodal"; "facet" is accepted (older results), also from
+    the compaction file ([contact] master_stiffness); another value is an InputError naming the
+    field (scene and term)."""
     from mpfem.compaction.cell import CompactionSpec, CompactionTest
+    from mpfem.compaction.config import parse_config
     from mpfem.errors import InputError
     from mpfem.scene import _contact
 
@@ -94,6 +96,8 @@ def test_master_stiffness_defaults_to_nodal_everywhere_and_facet_stays_an_option
     assert _contact({}, ["a", "b"]).master_stiffness == "nodal"
     assert _contact({"master_stiffness": "facet"}, ["a", "b"]).master_stiffness == "facet"
     assert _contact(CompactionTest(CompactionSpec()).scene_dict()["contact"], ["a"]).master_stiffness == "nodal"
+    facet = CompactionSpec(**parse_config({"contact": {"master_stiffness": "facet"}})["spec"])
+    assert CompactionTest(facet).scene_dict()["contact"]["master_stiffness"] == "facet"
     with pytest.raises(InputError, match="contact.master_stiffness"):
         _contact({"master_stiffness": "edge"}, ["a", "b"])
     with pytest.raises(InputError, match="contact.master_stiffness"):

@@ -24,6 +24,7 @@ import numpy as np
 
 from mpfem.compaction.programme import DEFAULT_DENSITY_CAP, DEFAULT_TIME_PER_VOLUME_STRAIN  # noqa: F401
 from mpfem.compaction.config import CELL_KINDS, material_of_label
+from mpfem.contact.penalty import DEFAULT_MASTER_STIFFNESS
 from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR
 from mpfem.errors import InputError, InstabilityError
 
@@ -93,6 +94,8 @@ class CompactionSpec:
     #: "geometric" (k = f K A^2 / V, f the scales above) or "mass" (k = s m / dt^2 with
     #: s = DEFAULT_MASS_PENALTY_SCALE times the scales above), particles and walls alike
     stiffness: str = "geometric"
+    #: particle contact's master side: "nodal" or "facet" (contact.penalty, docs/contact.md)
+    master_stiffness: str = DEFAULT_MASTER_STIFFNESS
     #: mass added to the nodes in contact so that the springs keep the target increment
     #: (solver.contact_mass; walls and die cells)
     contact_mass_scaling: bool = False
@@ -256,6 +259,7 @@ class CompactionTest:
         if s.contact_penalty_scale is not None:
             contact["penalty_scale"] = s.contact_penalty_scale * self._mass_scale_factor()
         contact["stiffness"] = s.stiffness
+        contact["master_stiffness"] = s.master_stiffness
         solver = {"duration": self.duration, "element": s.element, "dt_safety": s.dt_safety,
                   "bulk_viscosity": list(s.bulk_viscosity)}
         if s.mass_scaling:
@@ -332,7 +336,7 @@ class CompactionTest:
 
         s = self.spec
         cell = PeriodicCell(self.programme, self.lengths0, s.axial_axis)
-        options = {"friction": s.friction, "tau_max": s.tau_max}
+        options = {"friction": s.friction, "tau_max": s.tau_max, "master_stiffness": s.master_stiffness}
         if s.contact_penalty_scale is not None:
             options["penalty_scale"] = s.contact_penalty_scale
         contact = PeriodicContact(ParticleContact(**options), cell.geometry)
