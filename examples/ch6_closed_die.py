@@ -27,9 +27,9 @@ Checks: the target relative density is reached (0.97, quick 0.55); energy balanc
 no inverted element (minimum quality > 0); the axial stress rises with density; lateral stress
 below axial; field files written; full mode also quasi-static (ALLKE/ALLIE < 5 % over the
 second half); full mode also the thesis curve (max misfit of the default law <= 5 %, the
-identification's acceptance). Measured with the re-identified default on two shared cores
-(load 5-7): quick 11 s (3 457 steps), full 101 s (15 282 steps) plus 106 s for the
-invented-law run.
+identification's acceptance). Measured with the re-identified default and the nodal master
+stiffness on two shared cores (load 4-6): quick 13 s (3 455 steps), full 190 s (15 345 steps)
+plus 75 s for the invented-law run; misfit against the thesis rms 0.51 %, max 0.90 %.
 """
 
 from __future__ import annotations
