@@ -21,8 +21,9 @@ docs/contact.md. Taking the smaller of the two sides keeps the spring local.
 The master's k_t jumps where the closest point crosses an edge between facets of different
 k_t (the gap is continuous there, the spring is not), so a loaded node that slides over an edge,
 or rests on it, sees its force jump by the ratio of the two facets' springs. With
-``master_stiffness="nodal"`` the master's stiffness is instead interpolated at the closest point
-from a per-node value, the mean k_t of the facets around each node::
+``master_stiffness="nodal"`` (the default; "facet" is the rule above) the master's stiffness is
+instead interpolated at the closest point from a per-node value, the mean k_t of the facets
+around each node::
 
     k_m = sum_i w_i k_v,i,   k_v,i = mean of k_t' over the facets t' around node i,   k = min(k_m, k_s)
 
