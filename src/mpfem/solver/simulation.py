@@ -42,6 +42,12 @@ ENERGY_CHECK_EVERY = 25
 #: ... from this step on: before, the energies are round-off sized and their ratio means nothing
 #: (an unstable increment still blows up within a few dozen steps, far above the threshold).
 ENERGY_CHECK_MIN_STEPS = 20
+#: ... and an error above ENERGY_BLOWUP_FRACTION must be seen at this many consecutive checks (at
+#: most ENERGY_CHECK_EVERY steps apart): a blow-up grows and stays above it, while the first
+#: contact of a loaded wall can book a one-off on-step error of the size of that step's own work,
+#: the whole energy scale then (measured: 0.64 of it for one step on 8 coarse granules, 0.001
+#: fifty steps later).
+ENERGY_BLOWUP_CHECKS = 2
 #: What to do with particles that overlap before the first step.
 INITIAL_OVERLAP = ("error", "warn")
 #: The increment may fall this far below a mass-scaling target before the summary warns.
@@ -252,6 +258,7 @@ class Simulation:
                                 warnings=self.notes + overlap_warnings)
         self._forces(state)
         self._loop.wall_s = _time.perf_counter() - t0
+        self._energy_over = 0  # consecutive checks above ENERGY_BLOWUP_FRACTION
 
     def _check_initial_overlaps(self) -> list[str]:
         """Particles that overlap in the reference configuration would start with a contact force
@@ -368,7 +375,9 @@ class Simulation:
         hist.energy_scale = scale
         err = abs(energies["ETOTAL"] - e0)
         finite = all(math.isfinite(v) for v in energies.values())
-        if not finite or (scale > 0 and err > ENERGY_BLOWUP_FRACTION * scale and state.step >= ENERGY_CHECK_MIN_STEPS):
+        over = scale > 0 and err > ENERGY_BLOWUP_FRACTION * scale and state.step >= ENERGY_CHECK_MIN_STEPS
+        self._energy_over = self._energy_over + 1 if over else 0
+        if not finite or self._energy_over >= ENERGY_BLOWUP_CHECKS:
             where = self._worst_node(state)
             self._raise(state, "energy blow-up", where,
                         f"energy balance error {err:.3g} mJ against an energy scale of {scale:.3g} mJ; "
