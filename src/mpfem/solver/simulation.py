@@ -37,17 +37,18 @@ ENERGY_KEYS = ("ALLKE", "ALLIE", "ALLPD", "ALLVD", "ALLWK", "ALLCE", "ALLFD", "E
 #: An energy balance error above this fraction of the energy scale is an instability, not an
 #: inaccuracy: no stable explicit run gets anywhere near it.
 ENERGY_BLOWUP_FRACTION = 0.5
+#: A blow-up is the error above ENERGY_BLOWUP_FRACTION at this many checks in a row: an unstable
+#: increment grows the error by orders of magnitude from one check to the next, while the first
+#: impact of a packing (energies ~1e-8 mJ that jump by three decades within a few increments, the
+#: scale catching up with the work only a check later) can cross it once and fall back (measured:
+#: 50 periodic granules, SR 2/3: 1.9e-8 mJ against a scale of 3.3e-8 mJ at step 725, then 3e-5
+#: of the scale 25 steps on).
+ENERGY_BLOWUP_CHECKS = 2
 #: Energy balance is checked at least this often (steps) for blow-up...
 ENERGY_CHECK_EVERY = 25
 #: ... from this step on: before, the energies are round-off sized and their ratio means nothing
 #: (an unstable increment still blows up within a few dozen steps, far above the threshold).
 ENERGY_CHECK_MIN_STEPS = 20
-#: ... and an error above ENERGY_BLOWUP_FRACTION must be seen at this many consecutive checks (at
-#: most ENERGY_CHECK_EVERY steps apart): a blow-up grows and stays above it, while the first
-#: contact of a loaded wall can book a one-off on-step error of the size of that step's own work,
-#: the whole energy scale then (measured: 0.64 of it for one step on 8 coarse granules, 0.001
-#: fifty steps later).
-ENERGY_BLOWUP_CHECKS = 2
 #: What to do with particles that overlap before the first step.
 INITIAL_OVERLAP = ("error", "warn")
 #: The increment may fall this far below a mass-scaling target before the summary warns.
@@ -200,6 +201,7 @@ class Simulation:
                      "last_checkpoint": self._last_checkpoint, "dt_ratio": getattr(self, "_dt_ratio", 0.0),
                      "dt_first": getattr(self, "_dt_first", None)},
             "history": {"time": np.asarray(hist.time), "dt": np.asarray(hist.dt), "energy_scale": hist.energy_scale,
+                        "blowup_checks": hist.blowup_checks,
                         "energy": {k: np.asarray(v) for k, v in hist.energy.items()},
                         "records": {name: {k: np.asarray(v) for k, v in rec.items()}
                                     for name, rec in hist.records.items()}},
@@ -238,6 +240,7 @@ class Simulation:
             self._dt_first = s["dt_first"]
         h = saved["history"]
         hist.time, hist.dt, hist.energy_scale = list(h["time"]), list(h["dt"]), h["energy_scale"]
+        hist.blowup_checks = int(h.get("blowup_checks", 0))
         hist.energy = {k: list(v) for k, v in h["energy"].items()}
         hist.records = {name: {k: list(v) for k, v in rec.items()} for name, rec in h["records"].items()}
         for t in self.terms:
@@ -258,7 +261,6 @@ class Simulation:
                                 warnings=self.notes + overlap_warnings)
         self._forces(state)
         self._loop.wall_s = _time.perf_counter() - t0
-        self._energy_over = 0  # consecutive checks above ENERGY_BLOWUP_FRACTION
 
     def _check_initial_overlaps(self) -> list[str]:
         """Particles that overlap in the reference configuration would start with a contact force
@@ -304,8 +306,10 @@ class Simulation:
                 dt_el, e_min, bad = self.internal.stable_dt(state)
                 if bad >= 0:
                     self._fail(state, bad, "inverted or non-finite element", hist, warnings)
-                if any([getattr(t, "springs_changed", bool)() for t in terms]):
-                    loop.dt_terms = penalty_increment(model, terms, self._increment_cache, self.dt_safety)  # contact springs changed
+                changed = [getattr(t, "springs_changed", bool)() for t in terms]
+                if any(changed):
+                    loop.dt_terms = penalty_increment(model, terms, self._increment_cache, self.dt_safety,
+                                                      changed)  # contact springs changed
                 dt_stable = min(dt_el, loop.dt_terms)
                 runaway = guard.runaway(self, state, dt_stable, dt_el, e_min)
                 if runaway is not None:
@@ -375,9 +379,9 @@ class Simulation:
         hist.energy_scale = scale
         err = abs(energies["ETOTAL"] - e0)
         finite = all(math.isfinite(v) for v in energies.values())
-        over = scale > 0 and err > ENERGY_BLOWUP_FRACTION * scale and state.step >= ENERGY_CHECK_MIN_STEPS
-        self._energy_over = self._energy_over + 1 if over else 0
-        if not finite or self._energy_over >= ENERGY_BLOWUP_CHECKS:
+        above = scale > 0 and err > ENERGY_BLOWUP_FRACTION * scale and state.step >= ENERGY_CHECK_MIN_STEPS
+        hist.blowup_checks = hist.blowup_checks + 1 if above else 0
+        if not finite or hist.blowup_checks >= ENERGY_BLOWUP_CHECKS:
             where = self._worst_node(state)
             self._raise(state, "energy blow-up", where,
                         f"energy balance error {err:.3g} mJ against an energy scale of {scale:.3g} mJ; "
@@ -497,7 +501,8 @@ class Simulation:
         return {"history": path}
 
 
-def penalty_increment(model: Model, terms, cache: dict | None = None, dt_safety: float = 1.0) -> float:
+def penalty_increment(model: Model, terms, cache: dict | None = None, dt_safety: float = 1.0,
+                      changed: list | None = None) -> float:
     """Stable increment (s) that the terms' penalty springs allow, in their current state.
 
     Terms with ``penalty_springs(model) -> (nodes, k)`` have their springs (row sums: a wall's
@@ -510,7 +515,11 @@ def penalty_increment(model: Model, terms, cache: dict | None = None, dt_safety:
 
     ``cache`` (a dict the caller keeps between calls): the springs of terms that do not change
     (no ``springs_changed``) and the nodes' element increments are summed once and kept there,
-    so that a refresh costs a pass over the changing terms' nodes only.
+    so that a refresh costs a pass over the changing terms' nodes only. With ``changed`` (per
+    term, what its ``springs_changed()`` said before this call) the sums are also kept after each
+    changing term, and a refresh starts from the sum before the first term that changed, as
+    long as every term before it has ``springs_change_reported`` (its springs change only when
+    it says so: the walls' reach sets); the same additions in the same order, so the same bits.
 
     Mass-based springs (terms with ``stiffness_margin``, k = s m / dt^2): a node that carries
     only such springs is bounded by dt omega_a <= 2 itself, without the solver's ``dt_safety``
@@ -535,12 +544,20 @@ def penalty_increment(model: Model, terms, cache: dict | None = None, dt_safety:
             cache["static"] = static
     k_static, bounds, dt_node = static
     k_row = cache.setdefault("k_row", np.empty_like(k_static)) if cache is not None else np.empty_like(k_static)
-    k_row[:] = k_static
-    for term in terms:
-        if hasattr(term, "springs_changed") and hasattr(term, "penalty_springs"):
-            nodes, k = term.penalty_springs(model)
-            solver_kernels.add_springs(k_row, np.ascontiguousarray(nodes, dtype=np.int64),
-                                       np.ascontiguousarray(k, dtype=np.float64))
+    changing = [i for i, term in enumerate(terms) if hasattr(term, "springs_changed") and hasattr(term, "penalty_springs")]
+    partial = cache.setdefault("partial", {}) if cache is not None and changed is not None else None
+    start = 0  # position in ``changing`` of the first term whose springs are summed again
+    if partial:
+        while (start < len(changing) - 1 and not changed[changing[start]] and changing[start] in partial
+               and getattr(terms[changing[start]], "springs_change_reported", False)):
+            start += 1
+    k_row[:] = partial[changing[start - 1]] if start > 0 else k_static
+    for i in changing[start:]:
+        nodes, k = terms[i].penalty_springs(model)
+        solver_kernels.add_springs(k_row, np.ascontiguousarray(nodes, dtype=np.int64),
+                                   np.ascontiguousarray(k, dtype=np.float64))
+        if partial is not None and i != changing[-1]:
+            partial.setdefault(i, np.empty_like(k_row))[:] = k_row
     geometric = _geometric_spring_nodes(model, terms, cache)
     # nodes whose springs are all mass-based (``stiffness_margin``, geometric False): bound dt omega
     # <= 2 itself, the solver's dt_safety margin spent on them (divided out in the kernel,
@@ -623,6 +640,8 @@ class _History:
         self.energy = {k: [] for k in ENERGY_KEYS}
         self.records: dict[str, dict[str, list]] = {t.name: {} for t in terms}
         self.energy_scale = 0.0
+        #: consecutive energy checks with the error above ENERGY_BLOWUP_FRACTION of the scale
+        self.blowup_checks = 0
 
     def energies(self, state: State) -> dict[str, float]:
         """Energies at t; the on-step velocity is v(t) = v(t - dt/2) + dt/2 f(t) / m."""
