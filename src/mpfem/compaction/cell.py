@@ -24,6 +24,7 @@ import numpy as np
 
 from mpfem.compaction.programme import DEFAULT_DENSITY_CAP, DEFAULT_TIME_PER_VOLUME_STRAIN  # noqa: F401
 from mpfem.compaction.config import CELL_KINDS, material_of_label
+from mpfem.contact.penalty import DEFAULT_MASTER_STIFFNESS
 from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR
 from mpfem.errors import InputError, InstabilityError
 
@@ -37,7 +38,8 @@ THESIS_PARTICLE = {"E": 1300.0, "nu": 0.35, "density": 1.48e-9}
 #: (scale 2, springs within reach) and renumbering the default: the first identification's table
 #: then missed the curve by rms 2.97 %, max 4.26 %. The re-identification, warm-started from that
 #: table (``--config`` with it as [material] hardening): 8 runs, 714 s on 2 loaded cores, rms
-#: misfit 0.46 %, max 0.76 %, status converged (docs/fit.md). Valid to eps_p ~ 0.49 (95 % of the
+#: misfit 0.46 %, max 0.76 %, status converged (docs/fit.md); with the nodal master stiffness
+#: (the default since, contact.penalty) rms 0.51 %, max 0.90 % (ch6 full). Valid to eps_p ~ 0.49 (95 % of the
 #: material reaches less by 0.969), constant beyond. The first three rows are weakly determined
 #: by that curve (in the re-identification's Jacobian, 5 % on sigma_0, sigma_1 or sigma_2 alone
 #: moved the rms misfit by 0.0-0.06 points, on sigma_3 or sigma_4 by 1.0), so its 18.4 MPa
@@ -109,6 +111,8 @@ class CompactionSpec:
     #: "geometric" (k = f K A^2 / V, f the scales above) or "mass" (k = s m / dt^2 with
     #: s = DEFAULT_MASS_PENALTY_SCALE times the scales above), particles and walls alike
     stiffness: str = "geometric"
+    #: particle contact's master side: "nodal" or "facet" (contact.penalty, docs/contact.md)
+    master_stiffness: str = DEFAULT_MASTER_STIFFNESS
     #: mass added to the nodes in contact so that the springs keep the target increment
     #: (solver.contact_mass; walls and die cells)
     contact_mass_scaling: bool = COMPACTION_CONTACT_MASS_SCALING
@@ -272,6 +276,7 @@ class CompactionTest:
         if s.contact_penalty_scale is not None:
             contact["penalty_scale"] = s.contact_penalty_scale * self._mass_scale_factor()
         contact["stiffness"] = s.stiffness
+        contact["master_stiffness"] = s.master_stiffness
         solver = {"duration": self.duration, "element": s.element, "dt_safety": s.dt_safety,
                   "bulk_viscosity": list(s.bulk_viscosity)}
         if s.mass_scaling:
@@ -343,7 +348,7 @@ class CompactionTest:
     def _periodic_simulation(self, model, scene, others):
         """The periodic cell (compaction.periodic): ghost-image contact, the homogenised stress
         for the programme, no walls."""
-        from mpfem.compaction.periodic import CONTACT_MASTER_STIFFNESS, PeriodicCell
+        from mpfem.compaction.periodic import PeriodicCell
         from mpfem.compaction.programme import ProgrammeControl
         from mpfem.contact.penalty import ParticleContact
         from mpfem.contact.periodic import PeriodicContact
@@ -351,7 +356,7 @@ class CompactionTest:
 
         s = self.spec
         cell = PeriodicCell(self.programme, self.lengths0, s.axial_axis)
-        options = {"friction": s.friction, "tau_max": s.tau_max, "master_stiffness": CONTACT_MASTER_STIFFNESS}
+        options = {"friction": s.friction, "tau_max": s.tau_max, "master_stiffness": s.master_stiffness}
         if s.contact_penalty_scale is not None:
             options["penalty_scale"] = s.contact_penalty_scale
         contact = PeriodicContact(ParticleContact(**options), cell.geometry)
