@@ -29,8 +29,7 @@ import numpy as np
 import pytest
 
 from mpfem.compaction.cell import COMPACTION_PENALTY_SCALE, CompactionSpec, CompactionTest
-from mpfem.compaction.periodic import CONTACT_MASTER_STIFFNESS
-from mpfem.contact.penalty import ParticleContact, _Probe
+from mpfem.contact.penalty import DEFAULT_MASTER_STIFFNESS, ParticleContact, _Probe
 from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR, RigidWall
 from mpfem.material import Elastic
 from mpfem.mesh.core import TetMesh
@@ -272,7 +271,7 @@ def test_a_pole_pressed_on_its_mirror_pole_is_pushed_along_the_mirror_normal():
     mirrored = mesh.points * np.array([1.0, 1.0, -1.0]) + np.array([0.0, 0.0, 2.0 * R - d])
     assert np.abs(np.sort(image.points, axis=0) - np.sort(mirrored, axis=0)).max() < 1e-12  # image = mirror
     pair = build_model([PartInput("a", mesh, MAT, "tet4"), PartInput("b", image, MAT, "tet4")])
-    contact = ParticleContact(penalty_scale=COMPACTION_PENALTY_SCALE, master_stiffness=CONTACT_MASTER_STIFFNESS)
+    contact = ParticleContact(penalty_scale=COMPACTION_PENALTY_SCALE, master_stiffness=DEFAULT_MASTER_STIFFNESS)
     contact.bind(pair)
     state = _Probe(pair.geometry.X)
     contact.apply(pair, state)

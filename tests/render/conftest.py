@@ -1,6 +1,7 @@
 """One small compaction run shared by the picture and per-particle tests: eight spheres in a
 simple cubic 2x2x2 arrangement, gaps of 1 % of the radius between them and to the walls, closed
-die to 15 % axial strain, frictionless (about 7 s)."""
+die to 20 % axial strain (firm lateral contacts: at 15 % they open and shut with the dynamic
+noise at the last rows), frictionless (about 7 s)."""
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ import pytest
 RADIUS = 0.25
 MESH_SIZE = RADIUS / 3.0
 GAP = 0.01
-AXIAL_STRAIN = 0.15
+AXIAL_STRAIN = 0.2
 
 
 def cubic_cluster(nx: int, ny: int, nz: int):

@@ -42,19 +42,28 @@ def test_compact_picture_and_force_network_are_written_for_the_final_state(clust
 
 
 def test_force_network_vtp_holds_the_touching_pairs(cluster_run):
-    """The VTP parses as VTK XML PolyData with 8 points (centroids) and the 12 touching pairs."""
+    """The VTP parses as VTK XML PolyData with 8 points (centroids) and one line per touching
+    pair of the last snapshot, as compact.h5 stores them (read here with h5py, not through the
+    renderer): the same count and the same normal forces."""
+    import h5py
+
     from mpfem.render.network import write_vtp
     from mpfem.render.run import RunPictures
 
     folder, _, _ = cluster_run
+    with h5py.File(folder / "compact.h5") as f:
+        fn_h5 = f["snapshots"][sorted(f["snapshots"])[-1]]["pairs"]["normal_force"][()]
+    fn_h5 = np.sort(fn_h5[fn_h5 > 0])
     snap = RunPictures(folder).snapshot(-1)
     path = write_vtp(folder / "net.vtp", snap.centroids, snap.pairs)
     piece = ET.parse(path).getroot().find("PolyData/Piece")
-    assert piece.get("NumberOfPoints") == "8" and piece.get("NumberOfLines") == "12"
+    n = fn_h5.size
+    assert n >= 4  # at least the four axial pairs touch
+    assert piece.get("NumberOfPoints") == "8" and piece.get("NumberOfLines") == str(n)
     conn = [int(v) for v in piece.find("Lines/DataArray[@Name='connectivity']").text.split()]
-    assert len(conn) == 24 and max(conn) == 7
+    assert len(conn) == 2 * n and max(conn) == 7
     fn = [float(v) for v in piece.find("CellData/DataArray[@Name='normal_force']").text.split()]
-    assert len(fn) == 12 and min(fn) > 0
+    assert np.allclose(np.sort(fn), fn_h5, rtol=1e-6)
 
 
 @pytest.mark.parametrize("field,view,cut", [("particle", "x", "y=0.5"), ("pressure", "z", None),

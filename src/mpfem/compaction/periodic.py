@@ -39,14 +39,6 @@ import math
 import numba as nb
 import numpy as np
 
-from mpfem.contact.penalty import DEFAULT_MASTER_STIFFNESS
-
-#: The periodic cell's former own master-stiffness rule, now the default of every contact
-#: (``CompactionSpec.master_stiffness``, contact.penalty.DEFAULT_MASTER_STIFFNESS). Kept only as
-#: the name tests/compaction/test_periodic_wall_agreement.py imports (another helper's file):
-#: remove it when that test takes DEFAULT_MASTER_STIFFNESS.
-CONTACT_MASTER_STIFFNESS = DEFAULT_MASTER_STIFFNESS
-
 #: Central difference step of the cell's strain rate, as a fraction of the segment's duration
 #: (the strain is a smooth polynomial in time: the difference is exact to ~1e-12).
 RATE_STEP_FRACTION = 1.0e-6
