@@ -4,6 +4,7 @@ they replace.
 
     python benchmarks/bench_hot.py --profile [--threads 1] [--steps N] [--json]
     python benchmarks/bench_hot.py --ab [--at-step 6000] [--json]
+    python benchmarks/bench_hot.py --crossover [--tets 300,600,1200,2537] [--particles 1,2,4] [--json]
 
 ``--profile``: the job as ``mpfem compact`` runs it (``CompactionTest``, the shipped defaults; all
 steps, or the first N), every piece of the step wrapped in a timer (wall clock and process CPU
@@ -18,6 +19,21 @@ every node; ``penalty_increment`` with the kept sums of the walls' springs again
 the history's solid volume (numba pass) against the numpy expression it replaced; the element
 centroids of ``particle_measures`` against ``x[tets].mean(axis=1)``; and the element forces at
 that state for scale. Each pair is checked for the same bits first.
+
+``--crossover``: the whole step on 1 and on 2 threads, interleaved in one process, for small
+models (where ``solver.simulation.SERIAL_BELOW_ELEMENTS`` puts the default thread count): a gmsh
+cube of each ``--tets`` (renumbered, the J2 tet4-anp elements yielding, two fixed walls: the
+scene of bench_gmsh.py's whole step) and the first ``--particles`` granules of the default
+packing in the closed die (``perf.step.compaction_model``: walls and particle contact). One
+``Simulation`` per thread count, both warmed up by ``CROSSOVER_WARMUP`` steps, then
+``CROSSOVER_ROUNDS`` rounds of ``CROSSOVER_BLOCK`` steps on each in turn; a block's time per step
+is the time between its first and last force evaluation over the steps between them (the step
+loop alone, without the run's set-up and summary); median and fastest block over the rounds. On a
+shared machine the fastest block is the one to read for an idle machine's figure: a parallel
+region waits for its slowest thread, and a thread the neighbours' load takes off its core for a
+time slice stalls the whole step (at load 3-5 on 2 cores the 2-thread median reads 10-100x the
+1-thread one on a 700-tet model), while a block that ran while a core was free shows what the
+step costs. The two runs are checked for the same bits (positions) at the end.
 """
 
 from __future__ import annotations
@@ -34,6 +50,11 @@ import numpy as np
 ROUNDS = 5
 #: Calls per round: (walls, penalty increment, history-row pieces, element forces).
 CALLS = {"walls": 200, "penalty_increment": 200, "solid_volume": 30, "centroids": 30, "elements": 50}
+#: Crossover timing: steps before the timing (elements yielded, contact closed), steps per
+#: block, interleaved rounds (median).
+CROSSOVER_WARMUP = 40
+CROSSOVER_BLOCK = 100
+CROSSOVER_ROUNDS = 9
 
 
 def _wrap(owner, name: str, timers: dict, key: str | None = None) -> None:
@@ -189,6 +210,74 @@ def ab(at_step: int) -> dict:
     return {"at_step": at_step, "per_call": out, "loadavg": list(os.getloadavg())}
 
 
+def _interleaved(make_sim) -> dict:
+    """Per-step wall and CPU time (us) of two runs made by ``make_sim(threads)``, on 1 and on 2
+    threads, interleaved (module docstring), and whether they kept the same bits."""
+    stamps: dict = {}
+    sims = {}
+    for t in (1, 2):
+        sim = make_sim(t)
+        sim.max_steps = CROSSOVER_WARMUP
+        forces = sim._forces
+
+        def timed_forces(state, forces=forces, t=t):
+            forces(state)
+            stamps[t].append((time.perf_counter(), time.process_time()))
+
+        sim._forces = timed_forces
+        stamps[t] = []
+        sim.run()
+        sims[t] = sim
+    samples = {t: ([], []) for t in sims}
+    for _ in range(CROSSOVER_ROUNDS):
+        for t, sim in sims.items():
+            stamps[t] = []
+            sim.max_steps += CROSSOVER_BLOCK
+            sim.run()
+            (w0, c0), (w1, c1) = stamps[t][0], stamps[t][-1]
+            n = len(stamps[t]) - 1
+            samples[t][0].append(1e6 * (w1 - w0) / n)
+            samples[t][1].append(1e6 * (c1 - c0) / n)
+    wall = {t: statistics.median(a) for t, (a, _) in samples.items()}
+    fastest = {t: min(a) for t, (a, _) in samples.items()}
+    cpu = {t: statistics.median(b) for t, (_, b) in samples.items()}
+    s1, s2 = sims[1]._loop.state, sims[2]._loop.state
+    return {"elements": sims[1].model.n_elements, "steps": int(s1.step),
+            "step_us_1_thread": wall[1], "step_us_2_threads": wall[2], "speedup_2_threads": wall[1] / wall[2],
+            "fastest_step_us_1_thread": fastest[1], "fastest_step_us_2_threads": fastest[2],
+            "fastest_speedup_2_threads": fastest[1] / fastest[2],
+            "cpu_step_us_1_thread": cpu[1], "cpu_step_us_2_threads": cpu[2],
+            "wall_samples_us": {str(t): a for t, (a, _) in samples.items()},
+            "same_bits": bool(s1.step == s2.step and np.array_equal(s1.x, s2.x)), "loadavg": list(os.getloadavg())}
+
+
+def crossover(tets: list[int], particles: list[int]) -> dict:
+    """``--crossover`` (module docstring): rows per gmsh cube and per packing subset."""
+    from mpfem.contact.walls import RigidWall
+    from mpfem.perf.elements import build_mesh_model, gmsh_cube
+    from mpfem.perf.step import compaction_model
+    from mpfem.solver.simulation import Simulation
+
+    rows = []
+    for n in tets:
+        model, _ = build_mesh_model("j2_tet4_anp", gmsh_cube(n))
+        X = model.geometry.X
+
+        def cube(threads, model=model, X=X):
+            walls = [RigidWall("bottom", (0, 0, float(X[:, 2].min())), (0, 0, 1)),
+                     RigidWall("top", (0, 0, float(X[:, 2].max())), (0, 0, -1))]
+            return Simulation(model, walls, duration=1.0, history_every=50, threads=threads)
+
+        rows.append({"scene": f"gmsh cube, {n} tets asked, two walls", **_interleaved(cube)})
+    for n in particles:
+        def packing(threads, n=n):
+            model, terms, _ = compaction_model(max_particles=n)
+            return Simulation(model, terms, duration=1.0, history_every=20, threads=threads)
+
+        rows.append({"scene": f"default packing, first {n} granule(s), closed die, contact", **_interleaved(packing)})
+    return {"rows": rows}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", action="store_true")
@@ -196,10 +285,16 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--steps", type=int, default=0, help="profile the first N steps only (0: the whole job)")
     ap.add_argument("--at-step", type=int, default=6000)
+    ap.add_argument("--crossover", action="store_true")
+    ap.add_argument("--tets", default="300,600,1200,2537", help="--crossover: gmsh cube sizes")
+    ap.add_argument("--particles", default="1,2,4", help="--crossover: granules of the default packing")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     out = {}
-    if args.profile or not args.ab:
+    if args.crossover:
+        out["crossover"] = crossover([int(v) for v in args.tets.split(",") if v],
+                                     [int(v) for v in args.particles.split(",") if v])
+    if args.profile or not (args.ab or args.crossover):
         out["profile"] = profile(args.threads, args.steps)
     if args.ab:
         out["ab"] = ab(args.at_step)
@@ -214,6 +309,14 @@ def main() -> None:
               f"({p['cpu_all_in_over_element']:.2f}x), load {p['loadavg']}")
         for k, v in p["pieces"].items():
             print(f"  {k:24s} CPU {v['cpu_s']:8.3f} s  wall {v['wall_s']:8.3f} s  calls {v['calls']:7d}")
+    if "crossover" in out:
+        for r in out["crossover"]["rows"]:
+            print(f"{r['scene']}: {r['elements']} tets, step (median) {r['step_us_1_thread']:.1f} us on 1 thread, "
+                  f"{r['step_us_2_threads']:.1f} us on 2 ({r['speedup_2_threads']:.2f}x), fastest block "
+                  f"{r['fastest_step_us_1_thread']:.1f} / {r['fastest_step_us_2_threads']:.1f} us "
+                  f"({r['fastest_speedup_2_threads']:.2f}x), CPU "
+                  f"{r['cpu_step_us_1_thread']:.1f} / {r['cpu_step_us_2_threads']:.1f} us, same bits "
+                  f"{r['same_bits']}, load {r['loadavg']}")
     if "ab" in out:
         a = out["ab"]
         print(f"at step {a['at_step']}, CPU us per call (median of {ROUNDS}), load {a['loadavg']}:")

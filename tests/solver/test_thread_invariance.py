@@ -1,0 +1,116 @@
+"""Thread-count invariance (issue 15): a compaction with walls and particle contact, and one on
+the periodic cell, give the same bits on 1 and on 2 numba threads (the reference of each is the
+run on the other thread count).
+
+Every parallel kernel writes each output from one loop index only (element forces per element,
+the gather per node, contact per slave, the broad phase per slave and per triangle) and every
+sum across the model is serial, so the thread count must not change a single bit: equality is
+exact, no tolerance. Numba's ``prange`` reductions would break this (each thread sums its own
+chunk, then the partial sums are added), which is what the test is there to catch.
+
+The runs go in a child process with ``NUMBA_NUM_THREADS=2``: numba caps ``set_num_threads`` at
+the thread count the process started with, and the suite may run with one.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+#: Closed-die strain of the wall-cell run (8 spheres of radius 0.48 at spacing 1: the axial gaps,
+#: 0.02 to each wall and 0.04 between the layers, close at a strain of 0.041, so the second half
+#: presses particle on particle and on the walls).
+WALL_STRAIN = 0.08
+#: Strain of the periodic run (2 bcc spheres of radius 0.43, 0.866 apart: in contact with each
+#: other's images from the first steps).
+PERIODIC_STRAIN = 0.04
+#: Summary keys that are timings or otherwise not results.
+NOT_RESULTS = ("wall_s", "solver_wall_s", "elapsed_s", "wall_time_s")
+
+
+def _flatten(prefix, value, out):
+    """Arrays and numbers of a nested dict/list, keyed by path."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            if k not in NOT_RESULTS:
+                _flatten(f"{prefix}/{k}", v, out)
+    elif isinstance(value, (list, tuple)) and value and isinstance(value[0], (dict, list, tuple)):
+        for i, v in enumerate(value):
+            _flatten(f"{prefix}[{i}]", v, out)
+    else:
+        out[prefix] = value
+
+
+def _same_bits(a, b) -> bool:
+    """The same type, shape and bytes (NaN equal to itself, -0.0 not equal to 0.0)."""
+    a, b = np.asarray(a), np.asarray(b)
+    if a.dtype.kind in "OUS" or b.dtype.kind in "OUS":
+        return a.dtype == b.dtype and a.shape == b.shape and bool(np.all(a == b))
+    return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def runs_on_one_and_two_threads() -> dict:
+    """The two compactions on 1 and on 2 threads; returns per case the keys that differ, how many
+    values were compared, and the thread counts the step loop ran on."""
+    import numba
+
+    from mpfem.compaction.cell import CompactionSpec, CompactionTest
+    from mpfem.mesh.lattice import lattice_packing
+    from mpfem.solver.simulation import Simulation
+
+    seen: list = []
+    forces = Simulation._forces
+
+    def counted(self, state):
+        if state.step == 1:
+            seen.append(numba.get_num_threads())
+        forces(self, state)
+
+    Simulation._forces = counted
+    cases = {
+        "walls": (lattice_packing("sc", 2, 0.48, 1.0, 0.2),
+                  dict(path="closed-die", to_strain=WALL_STRAIN, friction=0.2, history_every=20)),
+        "periodic": (lattice_packing("bcc", 1, 0.43, 1.0, 0.2),
+                     dict(cell="periodic", to_strain=PERIODIC_STRAIN, friction=0.2, history_every=20)),
+    }
+    out = {}
+    for name, (packing, kw) in cases.items():
+        flat = []
+        seen.clear()
+        for threads in (1, 2):
+            r = CompactionTest(CompactionSpec(threads=threads, **kw), packing=packing).run()
+            values: dict = {}
+            _flatten("summary", r.summary, values)
+            _flatten("macro", r.macro, values)
+            _flatten("history", r.result.history, values)
+            _flatten("solver_summary", r.result.summary, values)
+            values["state/x"] = r.result.state.x
+            values["state/v"] = r.result.state.v
+            flat.append(values)
+        a, b = flat
+        differ = sorted(k for k in a.keys() | b.keys() if k not in a or k not in b or not _same_bits(a[k], b[k]))
+        out[name] = {"differ": differ, "compared": len(a), "threads": list(seen),
+                     "steps": int(a["solver_summary/steps"]),
+                     "pairs": int(np.max(a["history/terms/contact/active_pairs"]))}
+    Simulation._forces = forces
+    return out
+
+
+def test_compactions_give_the_same_bits_on_one_and_two_threads():
+    """Histories, macroscopic curves, summaries and the final state of a closed die with walls
+    and contact, and of a periodic cell, are bit-identical on 1 and 2 threads."""
+    code = ("import json\n"
+            "from tests.solver.test_thread_invariance import runs_on_one_and_two_threads as run\n"
+            "print(json.dumps(run()))\n")
+    env = dict(os.environ, NUMBA_NUM_THREADS="2")
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600, cwd=root)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    for name, case in out.items():
+        assert case["threads"] == [1, 2], (name, case["threads"])  # the second run really ran on 2 threads
+        assert case["pairs"] > 0, name  # particle contact took part
+        assert case["compared"] > 50, name
+        assert case["differ"] == [], (name, case["differ"])
