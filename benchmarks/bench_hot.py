@@ -17,8 +17,13 @@ bound, kick-drift. CPU time is the figure to read on a shared machine (one threa
 medians of CPU time per call): the six walls over their near nodes against the same walls over
 every node; ``penalty_increment`` with the kept sums of the walls' springs against a fresh sum;
 the history's solid volume (numba pass) against the numpy expression it replaced; the element
-centroids of ``particle_measures`` against ``x[tets].mean(axis=1)``; and the element forces at
-that state for scale. Each pair is checked for the same bits first.
+centroids of ``particle_measures`` against ``x[tets].mean(axis=1)``; the summary's smallest
+element quality (``simulation._min_quality``: the element-parallel ``quality_parts`` against the
+numpy expression it replaced) and its reference element bound (kept by the ``Simulation``
+against ``element_stable_increments()`` again); the element bound of the step, block-parallel
+(``_kernels.min_increment_blocks``) against the serial scan; and the element forces at that
+state for scale. Each pair is checked for the same bits first. ``--ab-threads 2`` runs the
+comparison (not the job before it) on 2 threads.
 
 ``--crossover``: the whole step on 1 and on 2 threads, interleaved in one process, for small
 models (where ``solver.simulation.SERIAL_BELOW_ELEMENTS`` puts the default thread count): a gmsh
@@ -49,7 +54,8 @@ import numpy as np
 #: Interleaved rounds of the A/B timing (median).
 ROUNDS = 5
 #: Calls per round: (walls, penalty increment, history-row pieces, element forces).
-CALLS = {"walls": 200, "penalty_increment": 200, "solid_volume": 30, "centroids": 30, "elements": 50}
+CALLS = {"walls": 200, "penalty_increment": 200, "solid_volume": 30, "centroids": 30, "min_quality": 30,
+         "element_bound0": 10, "element_bound": 200, "elements": 50}
 #: Crossover timing: steps before the timing (elements yielded, contact closed), steps per
 #: block, interleaved rounds (median).
 CROSSOVER_WARMUP = 40
@@ -138,12 +144,17 @@ def profile(threads: int, max_steps: int) -> dict:
                        for k, v in sorted(timers.items(), key=lambda kv: -kv[1][1])}}
 
 
-def ab(at_step: int) -> dict:
+def ab(at_step: int, threads: int = 1) -> dict:
+    import numba
+
     from mpfem.compaction.programme import current_solid_volume
-    from mpfem.solver.simulation import penalty_increment
+    from mpfem.solver import _kernels as solver_kernels
+    from mpfem.solver.simulation import _min_quality, _min_quality_numpy, penalty_increment
+    from mpfem.solver.terms import BOUND_BLOCK
 
     holder: dict = {}
     _job(1, at_step, holder).run()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     sim = holder["sim"]
     state, model = sim._loop.state, sim.model
     walls = [t for t in sim.terms if getattr(t, "kind", "") == "wall"]
@@ -182,6 +193,26 @@ def ab(at_step: int) -> dict:
         x = state.x
         return (x[tets[:, 0]] + x[tets[:, 1]] + x[tets[:, 2]] + x[tets[:, 3]]) / 4.0
 
+    def quality_numpy():
+        return _min_quality_numpy(model, state)
+
+    def quality_kernel():
+        return _min_quality(model, state)
+
+    def bound0_again():
+        return float(model.element_stable_increments().min())
+
+    kept = bound0_again()
+
+    def bound0_kept():
+        return kept
+
+    def bound_serial():
+        return solver_kernels.min_increment(state.elem_dt)
+
+    def bound_blocks():
+        return solver_kernels.min_increment_blocks(state.elem_dt, BOUND_BLOCK)
+
     def elements():
         sim.internal.apply(model, state)
 
@@ -193,10 +224,13 @@ def ab(at_step: int) -> dict:
     same = {"walls": bool(np.array_equal(state.force, f_near)),
             "penalty_increment": increment_kept_sums() == increment_fresh_sum(),
             "solid_volume": volume_numpy() == volume_kernel(),
-            "centroids": bool(np.array_equal(centroids_mean(), centroids_gathers()))}
+            "centroids": bool(np.array_equal(centroids_mean(), centroids_gathers())),
+            "min_quality": quality_numpy() == quality_kernel(), "element_bound0": bound0_again() == bound0_kept(),
+            "element_bound": bound_serial() == bound_blocks()}
     pairs = {"walls": (walls_every_node, walls_near), "penalty_increment": (increment_fresh_sum, increment_kept_sums),
              "solid_volume": (volume_numpy, volume_kernel), "centroids": (centroids_mean, centroids_gathers),
-             "elements": (elements, elements)}
+             "min_quality": (quality_numpy, quality_kernel), "element_bound0": (bound0_again, bound0_kept),
+             "element_bound": (bound_serial, bound_blocks), "elements": (elements, elements)}
     samples = {k: ([], []) for k in pairs}
     for _ in range(ROUNDS):
         for key, fns in pairs.items():
@@ -207,7 +241,7 @@ def ab(at_step: int) -> dict:
                 samples[key][j].append(1e6 * (time.process_time() - c0) / CALLS[key])
     out = {key: {"before_cpu_us": statistics.median(a), "after_cpu_us": statistics.median(b),
                  "same_bits": same.get(key)} for key, (a, b) in samples.items()}
-    return {"at_step": at_step, "per_call": out, "loadavg": list(os.getloadavg())}
+    return {"at_step": at_step, "threads": numba.get_num_threads(), "per_call": out, "loadavg": list(os.getloadavg())}
 
 
 def _interleaved(make_sim) -> dict:
@@ -285,6 +319,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--steps", type=int, default=0, help="profile the first N steps only (0: the whole job)")
     ap.add_argument("--at-step", type=int, default=6000)
+    ap.add_argument("--ab-threads", type=int, default=1, help="--ab: threads of the timed comparison")
     ap.add_argument("--crossover", action="store_true")
     ap.add_argument("--tets", default="300,600,1200,2537", help="--crossover: gmsh cube sizes")
     ap.add_argument("--particles", default="1,2,4", help="--crossover: granules of the default packing")
@@ -297,7 +332,7 @@ def main() -> None:
     if args.profile or not (args.ab or args.crossover):
         out["profile"] = profile(args.threads, args.steps)
     if args.ab:
-        out["ab"] = ab(args.at_step)
+        out["ab"] = ab(args.at_step, args.ab_threads)
     if args.json:
         print(json.dumps(out, indent=1, default=float))
         return
@@ -319,7 +354,8 @@ def main() -> None:
                   f"{r['same_bits']}, load {r['loadavg']}")
     if "ab" in out:
         a = out["ab"]
-        print(f"at step {a['at_step']}, CPU us per call (median of {ROUNDS}), load {a['loadavg']}:")
+        print(f"at step {a['at_step']}, {a['threads']} thread(s), CPU us per call (median of {ROUNDS}), "
+              f"load {a['loadavg']}:")
         for k, v in a["per_call"].items():
             print(f"  {k:18s} before {v['before_cpu_us']:9.1f}  after {v['after_cpu_us']:9.1f}  "
                   f"same bits: {v['same_bits']}")

@@ -114,3 +114,82 @@ def test_compactions_give_the_same_bits_on_one_and_two_threads():
         assert case["pairs"] > 0, name  # particle contact took part
         assert case["compared"] > 50, name
         assert case["differ"] == [], (name, case["differ"])
+
+
+def test_min_quality_kernel_has_the_bits_of_the_numpy_expression():
+    """The summary's ``min_element_quality`` from the element-parallel kernel equals the numpy
+    expression it replaced bit for bit, per element (6 sqrt(2) V and L_rms) and in the minimum,
+    on a gmsh ball and a box moved by random displacements of 10 % of the edge (0 bits: the
+    same operations in the same order)."""
+    import math
+
+    from mpfem.material import Elastic
+    from mpfem.mesh.primitives import box, sphere
+    from mpfem.solver import _kernels
+    from mpfem.solver.model import PartInput, build_model, new_state
+    from mpfem.solver.simulation import _min_quality, _min_quality_numpy
+
+    rng = np.random.default_rng(7)
+    mat = Elastic(E=1000.0, nu=0.3, density=1e-9)
+    for mesh in (sphere(0.5, 0.12), box([1.0, 1.0, 1.0], [5, 5, 5])):
+        model = build_model([PartInput("p", mesh, mat)])
+        state = new_state(model)
+        state.x[:] += 0.02 * rng.standard_normal(state.x.shape)
+        assert _min_quality(model, state) == _min_quality_numpy(model, state)
+        m = model.n_elements
+        v, l_rms = np.empty(m), np.empty(m)
+        _kernels.quality_parts(model.geometry.tets, state.x, 6.0 * math.sqrt(2.0), v, l_rms)
+        p = state.x[model.geometry.tets]
+        d = p[:, [1, 2, 3, 2, 3, 3]] - p[:, [0, 0, 0, 1, 1, 2]]
+        vol = np.einsum("ij,ij->i", p[:, 1] - p[:, 0], np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 0])) / 6.0
+        assert np.array_equal(v, 6.0 * math.sqrt(2.0) * vol)
+        assert np.array_equal(l_rms, np.sqrt(np.mean(np.einsum("ijk,ijk->ij", d, d), axis=1)))
+
+
+def test_block_parallel_element_bound_is_the_serial_scan():
+    """``min_increment_blocks`` returns the serial ``min_increment``'s (increment, element, first
+    invalid element) exactly: ties (the first element of the smallest wins), an invalid element
+    (negative, zero, NaN, inf; the first one wins) in any block, block sizes that do and do not
+    divide the count."""
+    from mpfem.solver import _kernels
+
+    rng = np.random.default_rng(3)
+    for m in (1, 5, 4096, 10_000, 50_001):
+        base = rng.uniform(1e-8, 2e-8, m)
+        base[rng.integers(0, m, 3)] = 1e-8  # ties at the minimum
+        cases = [base]
+        for bad in (-1e-9, 0.0, np.nan, np.inf):
+            c = base.copy()
+            c[rng.integers(0, m, 2)] = bad
+            cases.append(c)
+        for c in cases:
+            for block in (1, 7, 4096):
+                assert _kernels.min_increment_blocks(c, block) == _kernels.min_increment(c) or (
+                    np.isnan(_kernels.min_increment(c)[0]) and
+                    _kernels.min_increment_blocks(c, block)[1:] == _kernels.min_increment(c)[1:])
+
+
+def _threads_in_worker():
+    import numba
+
+    return numba.get_num_threads()
+
+
+def test_pool_workers_share_out_the_threads():
+    """Campaign and calibration workers (``limit_threads`` as the pool's initializer) split
+    NUMBA_NUM_THREADS between them: 2 workers of a 2-thread process run 1 thread each, 1 worker
+    keeps both (checked in a spawned worker, as the pools make them)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    import numba
+
+    from mpfem.solver.threads import limit_threads, worker_threads
+
+    total = numba.config.NUMBA_NUM_THREADS
+    assert worker_threads(1) == total
+    assert worker_threads(2) == max(1, total // 2)
+    assert worker_threads(10 * total) == 1
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=limit_threads, initargs=(1,)) as pool:
+        assert pool.submit(_threads_in_worker).result() == 1

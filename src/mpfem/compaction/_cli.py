@@ -41,7 +41,8 @@ def _add_common(p) -> None:
     p.add_argument("--duration", type=float, help="loading time, s (default scales with the volume strain)")
     p.add_argument("--friction", type=float, help="inter-particle friction coefficient (0.2)")
     p.add_argument("--element", help="tet4-anp (default) or tet4")
-    p.add_argument("--threads", type=int, help="numba threads")
+    p.add_argument("--threads", type=int, help="numba threads (default: one below 2,500 elements, else all of "
+                   "NUMBA_NUM_THREADS; the same bits on any count; on a busy machine --threads 1 is faster)")
     p.add_argument("--contact-mass-scaling", action="store_true", default=None,
                    help="add mass to the nodes in contact so that the penalty springs keep the target increment")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")

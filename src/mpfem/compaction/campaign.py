@@ -72,7 +72,11 @@ def _executor(workers: int, scheduler: str | None):
 
     # spawn, not fork: a child forked from a process that launched GNU OpenMP threads (mpfem's
     # preferred numba threading layer, docs/troubleshooting.md) is killed at its first kernel
-    return ProcessPoolExecutor(max_workers=max(1, workers), mp_context=multiprocessing.get_context("spawn"))
+    from mpfem.solver.threads import limit_threads, worker_threads
+
+    # each worker's share of the threads: two workers on two cores run one thread each
+    return ProcessPoolExecutor(max_workers=max(1, workers), mp_context=multiprocessing.get_context("spawn"),
+                               initializer=limit_threads, initargs=(worker_threads(workers),))
 
 
 def run_campaign(args, spec_from_args) -> dict:

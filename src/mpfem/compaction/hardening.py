@@ -348,7 +348,11 @@ class CompactionForward:
             write_packing(self.packing, self._tmp.name, surfaces=False)
             # spawn, not fork: this process may already run numba's OpenMP threads, and a forked
             # child of an OpenMP process aborts
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+            from mpfem.solver.threads import limit_threads, worker_threads
+
+            # each worker's share of the threads: two workers on two cores run one thread each
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=limit_threads, initargs=(worker_threads(self.workers),))
         return self._pool, str(Path(self._tmp.name) / "packing.json")
 
     def close(self) -> None:

@@ -706,3 +706,84 @@ def tet_volumes6(tets, x, out):
         cy = x[n3, 1] - x[n0, 1]
         cz = x[n3, 2] - x[n0, 2]
         out[e] = (ax * (by * cz - bz * cy) + az * (bx * cy - by * cx)) + ay * (bz * cx - bx * cz)
+
+
+@nb.njit(cache=True, parallel=True)
+def quality_parts(tets, x, c, scaled_volume, l_rms):
+    """Per tet, the two arrays of the quality 6 sqrt(2) v / L_rms^3 (``simulation._min_quality``)
+    with the bits of its numpy expression: scaled_volume[e] = c * (d1 . (d2 x d3) / 6) (c = 6
+    sqrt(2); the triple product in ``tet_volumes6``'s order) and l_rms[e] = sqrt(sum_j |d_j|^2 /
+    6) over the six edges d_j = x_b - x_a, (a, b) = (0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3),
+    each |d|^2 in einsum's two-lane order (dx dx + dz dz) + dy dy, the six summed in order as
+    numpy's mean does; no fused multiply-adds. The power L^3 stays with numpy (its SIMD power
+    rounds differently from libm's)."""
+    for e in prange(tets.shape[0]):
+        n0 = tets[e, 0]
+        n1 = tets[e, 1]
+        n2 = tets[e, 2]
+        n3 = tets[e, 3]
+        ax = x[n1, 0] - x[n0, 0]
+        ay = x[n1, 1] - x[n0, 1]
+        az = x[n1, 2] - x[n0, 2]
+        bx = x[n2, 0] - x[n0, 0]
+        by = x[n2, 1] - x[n0, 1]
+        bz = x[n2, 2] - x[n0, 2]
+        cx = x[n3, 0] - x[n0, 0]
+        cy = x[n3, 1] - x[n0, 1]
+        cz = x[n3, 2] - x[n0, 2]
+        dx = x[n2, 0] - x[n1, 0]
+        dy = x[n2, 1] - x[n1, 1]
+        dz = x[n2, 2] - x[n1, 2]
+        ex = x[n3, 0] - x[n1, 0]
+        ey = x[n3, 1] - x[n1, 1]
+        ez = x[n3, 2] - x[n1, 2]
+        fx = x[n3, 0] - x[n2, 0]
+        fy = x[n3, 1] - x[n2, 1]
+        fz = x[n3, 2] - x[n2, 2]
+        v6 = (ax * (by * cz - bz * cy) + az * (bx * cy - by * cx)) + ay * (bz * cx - bx * cz)
+        scaled_volume[e] = c * (v6 / 6.0)
+        s = (ax * ax + az * az) + ay * ay
+        s = s + ((bx * bx + bz * bz) + by * by)
+        s = s + ((cx * cx + cz * cz) + cy * cy)
+        s = s + ((dx * dx + dz * dz) + dy * dy)
+        s = s + ((ex * ex + ez * ez) + ey * ey)
+        s = s + ((fx * fx + fz * fz) + fy * fy)
+        l_rms[e] = math.sqrt(s / 6.0)
+
+
+@nb.njit(cache=True, parallel=True)
+def min_increment_blocks(elem_dt, block):
+    """``min_increment``'s three numbers, the blocks of ``block`` elements scanned in parallel
+    and their results combined in block order: the first invalid element is in the first block
+    that has one, and the strict ``<`` keeps the first element of the smallest increment, so the
+    result is that of the serial scan on any thread count."""
+    m = elem_dt.shape[0]
+    n_blocks = (m + block - 1) // block
+    best = np.full(n_blocks, np.inf)
+    where = np.full(n_blocks, -1, dtype=np.int64)
+    bad = np.full(n_blocks, -1, dtype=np.int64)
+    for b in prange(n_blocks):
+        lo = b * block
+        hi = min(lo + block, m)
+        low = math.inf
+        w = -1
+        for e in range(lo, hi):
+            d = elem_dt[e]
+            if not (d > 0.0) or not math.isfinite(d):
+                bad[b] = e
+                break
+            if d < low:
+                low = d
+                w = e
+        best[b] = low
+        where[b] = w
+    low = math.inf
+    w = -1
+    for b in range(n_blocks):
+        if bad[b] >= 0:
+            e = bad[b]
+            return elem_dt[e], e, e
+        if best[b] < low:
+            low = best[b]
+            w = where[b]
+    return low, w, -1

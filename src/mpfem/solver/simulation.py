@@ -57,10 +57,16 @@ TARGET_DT_SLACK = 0.95
 KE_IE_WARNING = 0.05
 ENERGY_ERROR_WARNING = 0.01
 ADDED_MASS_WARNING = 0.10
-#: Models with fewer elements than this run on one thread unless ``threads`` is given: a
-#: parallel kernel launch costs 5-200 us (more on a busy machine), more than the whole
-#: element pass of a small model.
-SERIAL_BELOW_ELEMENTS = 20_000
+#: Models with fewer elements than this run on one thread unless ``threads`` is given (from
+#: this size up: all of numba's threads, NUMBA_NUM_THREADS): a parallel kernel launch costs
+#: 5-200 us (more on a busy machine), more than the whole element pass of a small model. Set
+#: just below the smallest model measured faster on 2 threads of an idle 2-core machine: the
+#: whole step (bench_gmsh.py, gmsh cube renumbered, J2 tet4-anp, two walls) 1.43x at 2 537
+#: tets, 1.39x at 6 392; the default compaction job (18 771 tets, contact) 1.56x; the same bits
+#: on any count. Below 2 537 tets the idle crossover was not measured: on a shared machine
+#: (load 4-7 on 2 cores, ``benchmarks/bench_hot.py --crossover``) 2 threads were slower at
+#: every size from 382 to 2 871 tets (0.02-0.4x), so on a busy machine give ``threads = 1``.
+SERIAL_BELOW_ELEMENTS = 2_500
 #: Energies below this fraction of the largest energy are treated as zero in ratios.
 ENERGY_FLOOR = 1e-12
 
@@ -154,6 +160,7 @@ class Simulation:
         self.observers: list = []
         self.internal = InternalForce()
         self._increment_cache: dict = {}  # penalty_increment's springs that do not change
+        self._element_bound0: float | None = None  # the smallest reference element increment (s), for the summary
         self._loop: _LoopState | None = None
         self._last_checkpoint = -1
 
@@ -470,7 +477,9 @@ class Simulation:
         summary.setdefault("max_penetration", 0.0)
         summary.setdefault("wall_penetration_max", 0.0)
         summary.update(self.internal.summary(state))
-        dt_el0 = float(self.dt_safety * model.element_stable_increments().min())
+        if self._element_bound0 is None:  # the reference element bound (the masses never change it)
+            self._element_bound0 = float(model.element_stable_increments().min())
+        dt_el0 = float(self.dt_safety * self._element_bound0)
         dt_pen = float(self.dt_safety * self._loop.dt_terms)
         limited = dt_pen < dt_el0
         spring_terms = ", ".join(t.name for t in terms if hasattr(t, "penalty_springs"))
@@ -621,7 +630,20 @@ def _static_springs(model: Model, terms) -> tuple[np.ndarray, list, np.ndarray]:
 
 def _min_quality(model: Model, state: State) -> float:
     """Smallest normalised quality 3 r_in / r_out... approximated by the radius-ratio-free
-    measure 6 sqrt(2) V / L_rms^3 (1 for a regular tet, 0 for a flat one) at the final state."""
+    measure 6 sqrt(2) V / L_rms^3 (1 for a regular tet, 0 for a flat one) at the final state.
+
+    ``solver._kernels.quality_parts`` (element-parallel) gives 6 sqrt(2) V and L_rms with the
+    bits of the numpy expression ``_min_quality_numpy`` (tests/solver/test_thread_invariance.py);
+    the power and the minimum stay numpy's."""
+    m = model.n_elements
+    scaled_volume, l_rms = np.empty(m), np.empty(m)
+    solver_kernels.quality_parts(model.geometry.tets, state.x, 6.0 * math.sqrt(2.0), scaled_volume, l_rms)
+    return float(np.min(scaled_volume / l_rms**3))
+
+
+def _min_quality_numpy(model: Model, state: State) -> float:
+    """``_min_quality`` in numpy over gathered (m, 4, 3) corner positions (the reference of its
+    kernel, and the path it replaced: 2-3x its time, serial)."""
     p = state.x[model.geometry.tets]
     d = p[:, [1, 2, 3, 2, 3, 3]] - p[:, [0, 0, 0, 1, 1, 2]]
     l_rms = np.sqrt(np.mean(np.einsum("ijk,ijk->ij", d, d), axis=1))

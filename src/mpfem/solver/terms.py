@@ -23,11 +23,19 @@ from __future__ import annotations
 
 from typing import Protocol
 
+import numba
 import numpy as np
 
 from mpfem.solver import _kernels as kernels
 from mpfem.solver.increment import stable_increment
 from mpfem.solver.model import Model, State
+
+#: From this many elements on, and on more than one thread, the element bound (the smallest
+#: element increment) is found block-parallel (``_kernels.min_increment_blocks``, the serial
+#: scan's result): below, a parallel launch costs more than the serial scan (~1.5 ns per element).
+PARALLEL_BOUND_ELEMENTS = 20_000
+#: Elements per block of that scan.
+BOUND_BLOCK = 4096
 
 
 class Term(Protocol):
@@ -89,7 +97,10 @@ class InternalForce:
         """(stable increment s, the element of the smallest element bound, first invalid element
         or -1) at the positions of the last ``apply``. The increment is the global estimate of
         solver/increment.py, guarded by the element bound; with an invalid element, the bound."""
-        dt_el, e_min, bad = kernels.min_increment(state.elem_dt)
+        if state.elem_dt.shape[0] >= PARALLEL_BOUND_ELEMENTS and numba.get_num_threads() > 1:
+            dt_el, e_min, bad = kernels.min_increment_blocks(state.elem_dt, BOUND_BLOCK)  # the same result
+        else:
+            dt_el, e_min, bad = kernels.min_increment(state.elem_dt)
         if bad >= 0 or not self.global_estimate or self._model is None:
             return dt_el, e_min, bad
         return stable_increment(self._model, state, dt_el), e_min, bad

@@ -73,3 +73,24 @@ def available_layers() -> tuple[str, ...]:
             continue
         out.append(layer)
     return tuple(out)
+
+
+def worker_threads(workers: int) -> int:
+    """numba threads for each of ``workers`` runs side by side in local processes: this
+    process's ``NUMBA_NUM_THREADS`` (numba's default: the cores) shared out, at least one, so
+    that two workers on two cores do not run two threads each (on 2 cores a 2-thread run beside
+    a busy core was 2.5-50x slower than one thread: docs/performance.md, "Threads")."""
+    import numba
+
+    return max(1, int(numba.config.NUMBA_NUM_THREADS) // max(1, int(workers)))
+
+
+def limit_threads(threads: int) -> None:
+    """Initializer of a worker process (``ProcessPoolExecutor(initializer=limit_threads,
+    initargs=(worker_threads(workers),))``): its runs get at most ``threads`` numba threads
+    unless a run asks for its own count (``solver.threads``). mpfem's threading layer is chosen
+    first (setting the count launches numba's threads, which fixes the layer)."""
+    import numba
+
+    choose_threading_layer()
+    numba.set_num_threads(max(1, min(int(threads), int(numba.config.NUMBA_NUM_THREADS))))
