@@ -5,6 +5,8 @@ they replace.
     python benchmarks/bench_hot.py --profile [--threads 1] [--steps N] [--json]
     python benchmarks/bench_hot.py --ab [--at-step 6000] [--json]
     python benchmarks/bench_hot.py --crossover [--tets 300,600,1200,2537] [--particles 1,2,4] [--json]
+    python benchmarks/bench_hot.py --whole-step-ab [--cube-tets 120000] [--threads-list 1,2] [--json]
+    python benchmarks/bench_hot.py --digests OUT [--threads 1]
 
 ``--profile``: the job as ``mpfem compact`` runs it (``CompactionTest``, the shipped defaults; all
 steps, or the first N), every piece of the step wrapped in a timer (wall clock and process CPU
@@ -39,12 +41,26 @@ region waits for its slowest thread, and a thread the neighbours' load takes off
 time slice stalls the whole step (at load 3-5 on 2 cores the 2-thread median reads 10-100x the
 1-thread one on a 700-tet model), while a block that ran while a core was free shows what the
 step costs. The two runs are checked for the same bits (positions) at the end.
+
+``--whole-step-ab``: bench_gmsh.py's whole step (a gmsh cube of ``--cube-tets`` tets, renumbered,
+J2 tet4-anp yielding, two fixed walls; ``Simulation.run`` continued by ``WHOLE_STEP_STEPS`` steps
+at a time, its summary included, the element forces timed inside) with this session's step
+(``after``) against the paths it replaced (``before``: the summary's numpy quality and its
+element bound computed again, the serial element-bound scan), interleaved in one process, on
+each of ``--threads``: all-in over element forces (wall and CPU), median and best of
+``WHOLE_STEP_ROUNDS`` rounds.
+
+``--digests OUT``: the default job (``--threads``) written to the folder OUT, and the SHA-1 of
+its final state (x, v, f_int), solver history, macro curve, compaction summary, solver summary
+(timings and the threading layer left out) and per-particle rows of compact.h5: the check that
+a change of the step kept every bit (run it on the code before and after).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import time
@@ -61,6 +77,9 @@ CALLS = {"walls": 200, "penalty_increment": 200, "solid_volume": 30, "centroids"
 CROSSOVER_WARMUP = 40
 CROSSOVER_BLOCK = 100
 CROSSOVER_ROUNDS = 9
+#: Whole-step A/B: steps per timed run (bench_gmsh.py's DEFAULT_STEPS) and interleaved rounds.
+WHOLE_STEP_STEPS = 40
+WHOLE_STEP_ROUNDS = 5
 
 
 def _wrap(owner, name: str, timers: dict, key: str | None = None) -> None:
@@ -312,6 +331,113 @@ def crossover(tets: list[int], particles: list[int]) -> dict:
     return {"rows": rows}
 
 
+def whole_step_ab(n_tets: int, threads: list[int]) -> dict:
+    """``--whole-step-ab`` (module docstring)."""
+    import numba
+
+    import mpfem.solver.simulation as simulation
+    import mpfem.solver.terms as terms
+    from mpfem.contact.walls import RigidWall
+    from mpfem.perf.elements import build_mesh_model, gmsh_cube
+    from mpfem.solver.simulation import Simulation
+
+    model, _ = build_mesh_model("j2_tet4_anp", gmsh_cube(n_tets))
+    X = model.geometry.X
+    after_quality, after_bound = simulation._min_quality, terms.PARALLEL_BOUND_ELEMENTS
+
+    def variant(before: bool, sim) -> None:
+        simulation._min_quality = simulation._min_quality_numpy if before else after_quality
+        terms.PARALLEL_BOUND_ELEMENTS = math.inf if before else after_bound
+        if before:
+            sim._element_bound0 = None  # computed again at every summary, as before
+
+    rows = {}
+    try:
+        for t in threads:
+            numba.set_num_threads(min(t, numba.config.NUMBA_NUM_THREADS))
+            sims, samples = {}, {}
+            for name in ("before", "after"):
+                walls = [RigidWall("bottom", (0, 0, float(X[:, 2].min())), (0, 0, 1)),
+                         RigidWall("top", (0, 0, float(X[:, 2].max())), (0, 0, -1))]
+                sim = Simulation(model, walls, duration=1.0, max_steps=WHOLE_STEP_STEPS, history_every=50, threads=t)
+                variant(name == "before", sim)
+                sim.run()
+                timed = {"wall": 0.0, "cpu": 0.0}
+                apply = sim.internal.apply
+
+                def element_forces(*a, apply=apply, timed=timed):
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    apply(*a)
+                    timed["wall"] += time.perf_counter() - t0
+                    timed["cpu"] += time.process_time() - c0
+
+                sim.internal.apply = element_forces
+                sims[name] = (sim, timed)
+                samples[name] = ([], [])
+            for _ in range(WHOLE_STEP_ROUNDS):
+                for name, (sim, timed) in sims.items():
+                    variant(name == "before", sim)
+                    timed["wall"] = timed["cpu"] = 0.0
+                    sim.max_steps += WHOLE_STEP_STEPS
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    sim.run()
+                    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+                    samples[name][0].append(wall / timed["wall"])
+                    samples[name][1].append(cpu / timed["cpu"])
+            a, b = sims["before"][0]._loop.state, sims["after"][0]._loop.state
+            rows[str(t)] = {name: {"all_in_over_element": statistics.median(w), "best_all_in_over_element": min(w),
+                                   "cpu_all_in_over_element": statistics.median(c)}
+                            for name, (w, c) in samples.items()}
+            rows[str(t)]["same_bits"] = bool(np.array_equal(a.x, b.x))
+    finally:
+        simulation._min_quality, terms.PARALLEL_BOUND_ELEMENTS = after_quality, after_bound
+    return {"tets": model.n_elements, "threads": rows, "loadavg": list(os.getloadavg())}
+
+
+#: Summary keys that are timings, not results (left out of the digests).
+TIMING_KEYS = ("wall_s", "solver_wall_s", "elapsed_s", "cpu_s", "threading_layer")
+
+
+def digests(out_dir: str, threads: int) -> dict:
+    """``--digests`` (module docstring)."""
+    import hashlib
+
+    import h5py
+
+    from mpfem.compaction import CompactionSpec, CompactionTest
+
+    c0 = time.process_time()
+    r = CompactionTest(CompactionSpec(threads=threads), out_dir=out_dir).run()
+
+    def walk(prefix, v, acc):
+        if isinstance(v, dict):
+            for k in sorted(v):
+                if k not in TIMING_KEYS:
+                    walk(f"{prefix}/{k}", v[k], acc)
+        elif isinstance(v, (list, tuple)) and v and isinstance(v[0], (dict, list, tuple)):
+            for i, item in enumerate(v):
+                walk(f"{prefix}[{i}]", item, acc)
+        else:
+            a = np.asarray(v)
+            acc.append(prefix.encode() + (repr(v).encode() if a.dtype.kind in "OUS" else a.tobytes()))
+
+    def sha(obj):
+        acc: list = []
+        walk("", obj, acc)
+        return hashlib.sha1(b"".join(acc)).hexdigest()
+
+    state = r.result.state
+    out = {"state": sha({"x": state.x, "v": state.v, "fint": state.fint}), "history": sha(r.result.history),
+           "macro": sha(r.macro), "summary": sha(r.summary), "solver_summary": sha(r.result.summary)}
+    rows: list = []
+    with h5py.File(f"{out_dir}/compact.h5") as f:
+        f.visititems(lambda name, obj: rows.append(name.encode() + obj[()].tobytes())
+                     if isinstance(obj, h5py.Dataset) and "particles" in name else None)
+    out["particle_rows"] = hashlib.sha1(b"".join(rows)).hexdigest()
+    return {**out, "threads": threads, "steps": int(r.result.summary["steps"]), "cpu_s": time.process_time() - c0,
+            "loadavg": list(os.getloadavg())}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", action="store_true")
@@ -323,13 +449,21 @@ def main() -> None:
     ap.add_argument("--crossover", action="store_true")
     ap.add_argument("--tets", default="300,600,1200,2537", help="--crossover: gmsh cube sizes")
     ap.add_argument("--particles", default="1,2,4", help="--crossover: granules of the default packing")
+    ap.add_argument("--digests", metavar="OUT", help="the default job's SHA-1 digests (module docstring)")
+    ap.add_argument("--whole-step-ab", action="store_true")
+    ap.add_argument("--threads-list", default="1,2", help="--whole-step-ab: thread counts")
+    ap.add_argument("--cube-tets", type=int, default=120_000, help="--whole-step-ab: tets asked of gmsh")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     out = {}
     if args.crossover:
         out["crossover"] = crossover([int(v) for v in args.tets.split(",") if v],
                                      [int(v) for v in args.particles.split(",") if v])
-    if args.profile or not (args.ab or args.crossover):
+    if args.digests:
+        out["digests"] = digests(args.digests, args.threads)
+    if args.whole_step_ab:
+        out["whole_step_ab"] = whole_step_ab(args.cube_tets, [int(v) for v in args.threads_list.split(",")])
+    if args.profile or not (args.ab or args.crossover or args.whole_step_ab or args.digests):
         out["profile"] = profile(args.threads, args.steps)
     if args.ab:
         out["ab"] = ab(args.at_step, args.ab_threads)
@@ -352,6 +486,15 @@ def main() -> None:
                   f"({r['fastest_speedup_2_threads']:.2f}x), CPU "
                   f"{r['cpu_step_us_1_thread']:.1f} / {r['cpu_step_us_2_threads']:.1f} us, same bits "
                   f"{r['same_bits']}, load {r['loadavg']}")
+    if "digests" in out:
+        print(json.dumps(out["digests"], indent=1))
+    if "whole_step_ab" in out:
+        w = out["whole_step_ab"]
+        for t, r in w["threads"].items():
+            print(f"whole step, {w['tets']} tets, {t} thread(s), all-in over element (median / best wall, median CPU): "
+                  + "; ".join(f"{k} {v['all_in_over_element']:.3f} / {v['best_all_in_over_element']:.3f}, "
+                              f"{v['cpu_all_in_over_element']:.3f}" for k, v in r.items() if k != "same_bits")
+                  + f"; same bits {r['same_bits']}, load {w['loadavg']}")
     if "ab" in out:
         a = out["ab"]
         print(f"at step {a['at_step']}, {a['threads']} thread(s), CPU us per call (median of {ROUNDS}), "
