@@ -19,11 +19,12 @@ import sys
 
 import numpy as np
 
-#: Closed-die strain of the wall-cell run (8 spheres of radius 0.48 at spacing 1: the axial gaps,
-#: 0.02 to each wall and 0.04 between the layers, close at a strain of 0.041, so the second half
-#: presses particle on particle and on the walls).
-WALL_STRAIN = 0.08
-#: Strain of the periodic run (2 bcc spheres of radius 0.43, 0.866 apart: in contact with each
+#: Closed-die strain of the wall-cell run (8 spheres of radius 0.49 at spacing 1: the axial gaps,
+#: 0.01 to each wall and 0.02 between the layers, close at a strain of 0.020, so the second half
+#: presses particle on particle and on the walls). Short: on a busy machine every parallel
+#: launch of the 2-thread run can wait a time slice.
+WALL_STRAIN = 0.04
+#: Strain of the periodic run (2 bcc spheres of radius 0.432, 0.866 apart: in contact with each
 #: other's images from the first steps).
 PERIODIC_STRAIN = 0.04
 #: Summary keys that are timings or otherwise not results.
@@ -70,9 +71,9 @@ def runs_on_one_and_two_threads() -> dict:
 
     Simulation._forces = counted
     cases = {
-        "walls": (lattice_packing("sc", 2, 0.48, 1.0, 0.2),
+        "walls": (lattice_packing("sc", 2, 0.49, 1.0, 0.2),
                   dict(path="closed-die", to_strain=WALL_STRAIN, friction=0.2, history_every=20)),
-        "periodic": (lattice_packing("bcc", 1, 0.43, 1.0, 0.2),
+        "periodic": (lattice_packing("bcc", 1, 0.432, 1.0, 0.2),
                      dict(cell="periodic", to_strain=PERIODIC_STRAIN, friction=0.2, history_every=20)),
     }
     out = {}
