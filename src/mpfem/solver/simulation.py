@@ -643,7 +643,8 @@ def _min_quality(model: Model, state: State) -> float:
 
 def _min_quality_numpy(model: Model, state: State) -> float:
     """``_min_quality`` in numpy over gathered (m, 4, 3) corner positions (the reference of its
-    kernel, and the path it replaced: 2-3x its time, serial)."""
+    kernel, and the path it replaced: serial, 7.7 ms against the kernel's 0.27 ms on one thread at
+    the default job's 18 771 elements, ``benchmarks/bench_hot.py --ab``)."""
     p = state.x[model.geometry.tets]
     d = p[:, [1, 2, 3, 2, 3, 3]] - p[:, [0, 0, 0, 1, 1, 2]]
     l_rms = np.sqrt(np.mean(np.einsum("ijk,ijk->ij", d, d), axis=1))

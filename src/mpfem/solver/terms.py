@@ -32,7 +32,8 @@ from mpfem.solver.model import Model, State
 
 #: From this many elements on, and on more than one thread, the element bound (the smallest
 #: element increment) is found block-parallel (``_kernels.min_increment_blocks``, the serial
-#: scan's result): below, a parallel launch costs more than the serial scan (~1.5 ns per element).
+#: scan's result): below, a parallel launch costs more than the serial scan (23 us at 18 771
+#: elements; the blocks 31 us on one thread, ``benchmarks/bench_hot.py --ab``).
 PARALLEL_BOUND_ELEMENTS = 20_000
 #: Elements per block of that scan.
 BOUND_BLOCK = 4096
