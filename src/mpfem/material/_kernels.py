@@ -86,7 +86,7 @@ def hughes_winget_rotated(s00, s11, s22, s01, s12, s20, wx, wy, wz):
 
 
 @nb.njit(cache=True, inline="always")
-def return_map(q_trial, eps_p, mu, J, table_eps, table_sig, row, n_rows, final_slope):
+def return_map(q_trial, eps_p, mu, J, table_eps, table_sig, table_slope, row, n_rows):
     """(d_eps, J sigma_y(eps_p)): the radial-return increment and the Kirchhoff yield stress at
     the start of the increment, in one walk of the table.
 
@@ -98,50 +98,45 @@ def return_map(q_trial, eps_p, mu, J, table_eps, table_sig, row, n_rows, final_s
     up to 1, and compaction has J <= 1). 0 when q_trial <= J sigma_y(eps_p) (elastic).
 
     ``table_eps``/``table_sig`` are the 2-D (material, row) tables of the model and ``row`` the
-    material, so the element loop creates no array views. The Kirchhoff yield stress at the end
+    material, so the element loop creates no array views. ``table_slope[row, j]`` is h_j =
+    (sig_j+1 - sig_j) / (eps_j+1 - eps_j) for j < n_rows - 1 and the slope past the last row at
+    j = n_rows - 1, divided once when the model is built (``solver.model.hardening_slopes``: the
+    same division, so the same bits as dividing here). The Kirchhoff yield stress at the end
     of the increment is q_trial - 3 mu d_eps (the return-map equation), so callers need no
     second table walk for the dissipation.
     """
     last = n_rows - 1
     if eps_p >= table_eps[row, last]:
         j = last
-        h = final_slope
-        sy = table_sig[row, last] + final_slope * (eps_p - table_eps[row, last])
+        sy = table_sig[row, last] + table_slope[row, last] * (eps_p - table_eps[row, last])
     else:
         j = 0
         while j < last - 1 and eps_p >= table_eps[row, j + 1]:
             j += 1
-        h = (table_sig[row, j + 1] - table_sig[row, j]) / (table_eps[row, j + 1] - table_eps[row, j])
-        sy = table_sig[row, j] + h * (eps_p - table_eps[row, j])
+        sy = table_sig[row, j] + table_slope[row, j] * (eps_p - table_eps[row, j])
     tau_y = J * sy
     if q_trial <= tau_y:
         return 0.0, tau_y
     # first segment: J sigma_y(eps_p + d) = tau_y + J h d
+    h = table_slope[row, j]
     d = (q_trial - tau_y) / (3.0 * mu + J * h)
     while j < last and eps_p + d > table_eps[row, j + 1]:
         j += 1
-        if j >= last:
-            h = final_slope
-            sig_j = table_sig[row, last]
-            eps_j = table_eps[row, last]
-        else:
-            h = (table_sig[row, j + 1] - table_sig[row, j]) / (table_eps[row, j + 1] - table_eps[row, j])
-            sig_j = table_sig[row, j]
-            eps_j = table_eps[row, j]
-        d = (q_trial - J * (sig_j + h * (eps_p - eps_j))) / (3.0 * mu + J * h)
+        h = table_slope[row, j]
+        d = (q_trial - J * (table_sig[row, j] + h * (eps_p - table_eps[row, j]))) / (3.0 * mu + J * h)
     return d, tau_y
 
 
 @nb.njit(cache=True, inline="always")
 def j2_update(s0, s1, s2, s3, s4, s5, G00, G01, G02, G10, G11, G12, G20, G21, G22, eps_p, J, mu,
-              table_eps, table_sig, row, n_rows, final_slope):
+              table_eps, table_sig, table_slope, row, n_rows):
     """The J2 update of one material point (the only one in mpfem; the element kernels inline it).
 
     In: the deviatoric Kirchhoff stress s_n = (s0..s5, order xx, yy, zz, xy, yz, zx, MPa), the
     incremental displacement gradient G = d(du)/dx_mid with respect to the mid-step
     configuration (row-major G_ij = d du_i / d x_j), the equivalent plastic strain eps_p, the
     current volume ratio J and the shear modulus mu (MPa); the Cauchy hardening table of
-    material ``row``. Out: (s0..s5 updated, new eps_p, plastic dissipation per reference volume
+    material ``row`` with its segment slopes (``return_map``). Out: (s0..s5 updated, new eps_p, plastic dissipation per reference volume
     in MPa = mJ/mm^3). Equations: module docstring (dD = sym G, dW = skew G, A = dW / 2).
     """
     s0, s1, s2, s3, s4, s5 = hughes_winget_rotated(
@@ -156,7 +151,7 @@ def j2_update(s0, s1, s2, s3, s4, s5, G00, G01, G02, G10, G11, G12, G20, G21, G2
     s5 += mu * (G20 + G02)
     ss = s0 * s0 + s1 * s1 + s2 * s2 + 2.0 * (s3 * s3 + s4 * s4 + s5 * s5)
     q = SQRT_3_2 * math.sqrt(ss)
-    d, tau_y0 = return_map(q, eps_p, mu, J, table_eps, table_sig, row, n_rows, final_slope)
+    d, tau_y0 = return_map(q, eps_p, mu, J, table_eps, table_sig, table_slope, row, n_rows)
     dissipation = 0.0
     if d > 0.0:
         three_mu_d = 3.0 * mu * d

@@ -3,7 +3,7 @@
 Conventions
 -----------
 x, v        (n_nodes, 3) current positions (mm) and half-step velocities (mm/s)
-tets        (n_tets, 4) int64, positively oriented
+tets        (n_tets, 4) int32 (``solver.model.INDEX``), positively oriented
 fe          (n_tets, 4, 3) element internal (resisting) forces, N — gathered per node afterwards
 elem_dt     (n_tets,) stable time increment of each element at the current configuration, s;
             set to -1 for an inverted (J <= 0) or non-finite element, which the solver reports
@@ -226,8 +226,8 @@ def _neo_hookean_deviator(e, dref_inv, mu, inv_j, ax, ay, az, bx, by, bz, cx, cy
 
 
 @nb.njit(cache=True, inline="always")
-def _j2_element(e, k, tets, x, v, dt, inv_dt, volume0, elem_mat, mat_K, mat_mu, hard_eps, hard_sig, hard_n,
-                hard_final, elem_rho, b1, b2, p_source, pressure, statevars, fe, elem_dt, w_visc):
+def _j2_element(e, k, tets, x, v, dt, inv_dt, volume0, elem_mat, mat_K, mat_mu, hard_eps, hard_sig, hard_slope,
+                hard_n, elem_rho, b1, b2, p_source, pressure, statevars, fe, elem_dt, w_visc):
     """J2 update and internal forces of element e (state row k). ``p_source``: 0 element
     pressure, 1 the mean of the nodal pressures in ``pressure``.
 
@@ -293,7 +293,7 @@ def _j2_element(e, k, tets, x, v, dt, inv_dt, volume0, elem_mat, mat_K, mat_mu, 
     s0, s1, s2, s3, s4, s5, eps_p, dissipation = j2_update(
         statevars[k, 0], statevars[k, 1], statevars[k, 2], statevars[k, 3], statevars[k, 4], statevars[k, 5],
         G00, G01, G02, G10, G11, G12, G20, G21, G22, statevars[k, 6], J, mu,
-        hard_eps, hard_sig, m, hard_n[m], hard_final[m])
+        hard_eps, hard_sig, hard_slope, m, hard_n[m])
     statevars[k, 0] = s0
     statevars[k, 1] = s1
     statevars[k, 2] = s2
@@ -346,13 +346,13 @@ def _elastic_element(e, tets, x, v, dt, inv_dt, volume0, dref_inv, elem_mat, mat
 
 
 @nb.njit(**HOT_LOOP)
-def j2_forces(e0, e1, tets, x, v, dt, volume0, elem_mat, mat_K, mat_mu, hard_eps, hard_sig, hard_n,
-              hard_final, elem_rho, b1, b2, p_source, pressure, statevars, fe, elem_dt, w_visc):
+def j2_forces(e0, e1, tets, x, v, dt, volume0, elem_mat, mat_K, mat_mu, hard_eps, hard_sig, hard_slope,
+              hard_n, elem_rho, b1, b2, p_source, pressure, statevars, fe, elem_dt, w_visc):
     """J2 elements e0 <= e < e1: stress update, forces into fe, stable increments into elem_dt."""
     inv_dt = 1.0 / dt if dt > 0.0 else 0.0
     for e in prange(e0, e1):
         _j2_element(e, e - e0, tets, x, v, dt, inv_dt, volume0, elem_mat, mat_K, mat_mu, hard_eps, hard_sig,
-                    hard_n, hard_final, elem_rho, b1, b2, p_source, pressure, statevars, fe, elem_dt, w_visc)
+                    hard_slope, hard_n, elem_rho, b1, b2, p_source, pressure, statevars, fe, elem_dt, w_visc)
 
 
 @nb.njit(**HOT_LOOP)
@@ -384,23 +384,25 @@ def nodal_pressures(a0, a1, ptr, elems, vol_cur, node_volume0, node_K, pressure)
 
 
 @nb.njit(**HOT_LOOP)
-def gather_internal(ptr, elems, local, fe, v, dt, fint, force, w_int):
+def gather_internal(ptr, slots, fe, v, dt, fint, force, w_int):
     """Node-parallel gather of element forces (deterministic, no atomics).
 
-    fint_a = sum_e fe[e, local]; the internal work w_int_a += (fint_old + fint_new)/2 . dt v_a
-    (trapezoidal rule over the last position increment); force_a = -fint_a, to which the
-    contact and wall terms then add.
+    fint_a = sum_e fe[e, local] over the CSR slots of node a, in ascending element order (slot
+    4 e + local, ``solver.model.Topology``: one int32 load per term, the row of fe viewed as
+    (4 m, 3)); the internal work w_int_a += (fint_old + fint_new)/2 . dt v_a (trapezoidal rule
+    over the last position increment); force_a = -fint_a, to which the contact and wall terms
+    then add.
     """
+    rows = fe.reshape((fe.shape[0] * 4, 3))
     for a in prange(fint.shape[0]):
         fx = 0.0
         fy = 0.0
         fz = 0.0
         for k in range(ptr[a], ptr[a + 1]):
-            e = elems[k]
-            l = local[k]
-            fx += fe[e, l, 0]
-            fy += fe[e, l, 1]
-            fz += fe[e, l, 2]
+            r = slots[k]
+            fx += rows[r, 0]
+            fy += rows[r, 1]
+            fz += rows[r, 2]
         w_int[a] += 0.5 * dt * ((fint[a, 0] + fx) * v[a, 0] + (fint[a, 1] + fy) * v[a, 1]
                                 + (fint[a, 2] + fz) * v[a, 2])
         fint[a, 0] = fx
@@ -628,18 +630,19 @@ def add_nodal_tangent(e0, e1, tets, x, dp, fe):
 
 
 @nb.njit(**HOT_LOOP)
-def gather_nodes(ptr, elems, local, fe, out):
-    """out_a = sum_e fe[e, local] (node-parallel, deterministic)."""
+def gather_nodes(ptr, slots, fe, out):
+    """out_a = sum_e fe[e, local] over the CSR slots of node a (``gather_internal``;
+    node-parallel, deterministic)."""
+    rows = fe.reshape((fe.shape[0] * 4, 3))
     for a in prange(out.shape[0]):
         fx = 0.0
         fy = 0.0
         fz = 0.0
         for k in range(ptr[a], ptr[a + 1]):
-            e = elems[k]
-            l = local[k]
-            fx += fe[e, l, 0]
-            fy += fe[e, l, 1]
-            fz += fe[e, l, 2]
+            r = slots[k]
+            fx += rows[r, 0]
+            fy += rows[r, 1]
+            fz += rows[r, 2]
         out[a, 0] = fx
         out[a, 1] = fy
         out[a, 2] = fz

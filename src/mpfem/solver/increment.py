@@ -100,7 +100,7 @@ class TangentOperator:
                 kernels.nodal_tangent_pressure(g.node_start, g.node_stop, top.node_ptr, top.node_elems, self.dv,
                                                self.coef, self.dp)
                 kernels.add_nodal_tangent(g.elem_start, g.elem_stop, geo.tets, x, self.dp, self.fe)
-        kernels.gather_nodes(top.node_ptr, top.node_elems, top.node_local, self.fe, self.out)
+        kernels.gather_nodes(top.node_ptr, top.node_slots, self.fe, self.out)
         return self.out
 
     def __call__(self, q: np.ndarray) -> np.ndarray:

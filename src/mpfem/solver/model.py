@@ -31,6 +31,16 @@ from mpfem.solver.increment import new_estimate
 #: Element formulations: the plain constant-strain tet and the averaged-nodal-pressure tet.
 ELEMENTS = ("tet4", "tet4-anp")
 
+#: Integer type of the index tables the element kernels read every step (connectivity, the
+#: node -> element CSR table, each element's material): int32 halves their memory traffic against
+#: int64 (docs/performance.md, "Element kernel and int32 tables"). It bounds a model to
+#: 2**31 - 1 CSR entries (4 per element: 536 M elements) and as many nodes, far beyond what fits
+#: in memory here (a 10,000-particle packing is ~7 M elements, and each element needs ~0.5 kB of
+#: state); ``build_model`` refuses a larger model.
+INDEX = np.int32
+#: The largest count an ``INDEX`` table can hold.
+INDEX_MAX = int(np.iinfo(INDEX).max)
+
 
 @dataclass(slots=True)
 class PartInput:
@@ -115,10 +125,11 @@ class Masses:
 class MaterialTables:
     """Material parameters as arrays the kernels read: M materials, R the most hardening rows.
 
-    materials: the M parameter objects (Elastic | J2); elem_mat (m,) int64 material of each
+    materials: the M parameter objects (Elastic | J2); elem_mat (m,) int32 material of each
     element; mat_K (M,) bulk and mat_mu (M,) shear moduli, MPa; hard_eps (M, R) equivalent
     plastic strains and hard_sig (M, R) yield stresses (MPa) of the hardening tables (J2; zero
-    rows otherwise); hard_n (M,) int64 rows used; hard_final (M,) slope past the last row, MPa.
+    rows otherwise); hard_slope (M, R) the segment slopes (MPa; ``hardening_slopes``: row j < n - 1
+    the slope from row j to j + 1, row n - 1 the slope past the last row); hard_n (M,) rows used.
     """
 
     materials: list
@@ -127,8 +138,8 @@ class MaterialTables:
     mat_mu: np.ndarray
     hard_eps: np.ndarray
     hard_sig: np.ndarray
+    hard_slope: np.ndarray
     hard_n: np.ndarray
-    hard_final: np.ndarray
 
 
 @dataclass(slots=True)
@@ -136,9 +147,10 @@ class Topology:
     """Node-element and part tables.
 
     elem_part (m,) / node_part (n,) int64 part index of each element / node; node_ptr (n+1,),
-    node_elems (nnz,), node_local (nnz,): the CSR node -> element table of the deterministic
-    gather (elements around node a are node_elems[node_ptr[a]:node_ptr[a+1]], the node's local
-    slot 0..3 in each is node_local); node_volume0 (n,) sum of V0 of the elements around each
+    node_elems (nnz,), node_slots (nnz,), all int32 (``INDEX``): the CSR node -> element table of
+    the deterministic gather (elements around node a are node_elems[node_ptr[a]:node_ptr[a+1]], in
+    ascending order; node_slots the same entries as 4 e + local, local the node's place 0..3 in
+    element e: the row of the (4 m, 3) element forces); node_volume0 (n,) sum of V0 of the elements around each
     node, mm^3; node_K (n,) bulk modulus of the node's part, MPa.
     """
 
@@ -146,7 +158,7 @@ class Topology:
     node_part: np.ndarray
     node_ptr: np.ndarray
     node_elems: np.ndarray
-    node_local: np.ndarray
+    node_slots: np.ndarray
     node_volume0: np.ndarray
     node_K: np.ndarray
 
@@ -209,7 +221,8 @@ class Model:
     # -- surface, built the first time a wall or contact term needs it -------------------------
     def _built_surface(self) -> Surface:
         if self._surface is None:
-            tris, owner = boundary_faces(self.geometry.tets)
+            # int64 like the contact and wall tables it feeds (their kernels' one signature)
+            tris, owner = boundary_faces(self.geometry.tets.astype(np.int64))
             # by part, then in the user's element order (np.lexsort is stable: an element's faces
             # keep their local order): the contact's facet order, hence its choice between equally
             # close facets (a node over a shared edge), is the same renumbered or not
@@ -279,7 +292,7 @@ class Model:
     def user_tets(self) -> np.ndarray:
         """(m, 4) the connectivity in the user's node and element numbering."""
         if self.numbering.node_user is None:
-            return self.geometry.tets
+            return self.geometry.tets.astype(np.int64)
         return self.numbering.node_user[self.geometry.tets][self.user_element_order()]
 
     def user_element(self, e: int) -> int:
@@ -388,7 +401,10 @@ def _concatenate_parts(parts: list[PartInput], order: list[int], renumber: bool)
         n_off += mesh.n_nodes
         e_off += mesh.n_tets
     X = np.ascontiguousarray(np.concatenate(X_blocks))
-    tets = np.ascontiguousarray(np.concatenate(T_blocks))
+    if 4 * e_off > INDEX_MAX or n_off > INDEX_MAX:
+        raise InputError("mesh", f"{n_off} nodes and {e_off} elements exceed the int32 index tables "
+                                 f"({INDEX_MAX} nodes, {INDEX_MAX // 4} elements)", "split the job")
+    tets = np.ascontiguousarray(np.concatenate(T_blocks), dtype=INDEX)
     numbering = (Numbering(np.concatenate(node_user_blocks), np.concatenate(elem_user_blocks)) if renumber
                  else Numbering())
     return X, tets, model_parts, numbering
@@ -414,7 +430,7 @@ def _material_tables(parts: list[PartInput], order: list[int], model_parts: list
         if id(parts[i].material) not in mat_index:
             mat_index[id(parts[i].material)] = len(materials)
             materials.append(parts[i].material)
-    elem_mat = np.empty(m, dtype=np.int64)
+    elem_mat = np.empty(m, dtype=INDEX)
     for i, part in zip(order, model_parts):
         elem_mat[part.elem_start:part.elem_stop] = mat_index[id(parts[i].material)]
     M = len(materials)
@@ -423,15 +439,24 @@ def _material_tables(parts: list[PartInput], order: list[int], model_parts: list
     rows = max((len(mt.hardening) for mt in materials if isinstance(mt, J2)), default=1)
     hard_eps = np.zeros((M, rows))
     hard_sig = np.zeros((M, rows))
-    hard_n = np.ones(M, dtype=np.int64)
-    hard_final = np.zeros(M)
+    hard_slope = np.zeros((M, rows))
+    hard_n = np.ones(M, dtype=INDEX)
     for k, mt in enumerate(materials):
         if isinstance(mt, J2):
             e_, s_ = mt.table()
             hard_eps[k, :e_.size], hard_sig[k, :s_.size] = e_, s_
-            hard_n[k], hard_final[k] = e_.size, mt.final_slope
+            hard_slope[k, :e_.size] = hardening_slopes(e_, s_, mt.final_slope)
+            hard_n[k] = e_.size
     return MaterialTables(materials=materials, elem_mat=elem_mat, mat_K=mat_K, mat_mu=mat_mu, hard_eps=hard_eps,
-                          hard_sig=hard_sig, hard_n=hard_n, hard_final=hard_final)
+                          hard_sig=hard_sig, hard_slope=hard_slope, hard_n=hard_n)
+
+
+def hardening_slopes(eps: np.ndarray, sig: np.ndarray, final_slope: float) -> np.ndarray:
+    """Slopes h_j = (sig_j+1 - sig_j) / (eps_j+1 - eps_j) (MPa) of a hardening table's n - 1
+    segments, then ``final_slope`` past the last row: the divisions the return map
+    (``material._kernels.return_map``) made per element and step, made once (IEEE division
+    element by element, so the same bits)."""
+    return np.append((sig[1:] - sig[:-1]) / (eps[1:] - eps[:-1]), final_slope)
 
 
 def _part_maps(parts: list[PartInput], order: list[int], model_parts: list[Part], n: int, m: int):
@@ -491,11 +516,11 @@ def _node_topology(geometry: Geometry, tables: MaterialTables, elem_part: np.nda
     """The CSR node -> element table, the reference volume around each node and each node's
     bulk modulus (that of its first element's material)."""
     tets, volume0, n = geometry.tets, geometry.volume0, geometry.X.shape[0]
-    node_ptr, node_elems, node_local = _node_element_csr(tets, n)
+    node_ptr, node_elems, node_slots = _node_element_csr(tets, n)
     node_volume0 = np.bincount(tets.ravel(), weights=np.repeat(volume0, 4), minlength=n)
     node_K = tables.mat_K[tables.elem_mat[node_elems[node_ptr[:-1]]]]
     return Topology(elem_part=elem_part, node_part=node_part, node_ptr=node_ptr, node_elems=node_elems,
-                    node_local=node_local, node_volume0=node_volume0, node_K=np.ascontiguousarray(node_K))
+                    node_slots=node_slots, node_volume0=node_volume0, node_K=np.ascontiguousarray(node_K))
 
 
 def locality_order(tets: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -549,11 +574,10 @@ def _node_element_csr(tets: np.ndarray, n: int):
     counts = np.bincount(flat, minlength=n)
     if np.any(counts == 0):
         raise InputError("mesh", "a node belongs to no element")
-    ptr = np.zeros(n + 1, dtype=np.int64)
+    ptr = np.zeros(n + 1, dtype=INDEX)
     np.cumsum(counts, out=ptr[1:])
-    elems = (order // 4).astype(np.int64)
-    local = (order % 4).astype(np.int64)
-    return ptr, np.ascontiguousarray(elems), np.ascontiguousarray(local)
+    elems = (order // 4).astype(INDEX)
+    return ptr, np.ascontiguousarray(elems), np.ascontiguousarray(order, dtype=INDEX)
 
 
 def new_state(model: Model) -> State:

@@ -76,13 +76,13 @@ class InternalForce:
             if g.model == "j2":
                 kernels.j2_forces(g.elem_start, g.elem_stop, geo.tets, state.x, state.v, dt, geo.volume0,
                                   tab.elem_mat, tab.mat_K, tab.mat_mu, tab.hard_eps, tab.hard_sig,
-                                  tab.hard_n, tab.hard_final, rho, b1, b2, p_source, state.pressure,
+                                  tab.hard_slope, tab.hard_n, rho, b1, b2, p_source, state.pressure,
                                   sv, state.fe, state.elem_dt, state.w_visc)
             else:
                 kernels.elastic_forces(g.elem_start, g.elem_stop, geo.tets, state.x, state.v, dt, geo.volume0,
                                        geo.dref_inv, tab.elem_mat, tab.mat_K, tab.mat_mu, rho,
                                        b1, b2, p_source, state.pressure, state.fe, state.elem_dt, state.w_visc)
-        kernels.gather_internal(top.node_ptr, top.node_elems, top.node_local, state.fe, state.v, dt,
+        kernels.gather_internal(top.node_ptr, top.node_slots, state.fe, state.v, dt,
                                 state.fint, state.force, state.w_int)
 
     def stable_dt(self, state: State) -> tuple[float, int, int]:
