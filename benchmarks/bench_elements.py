@@ -4,6 +4,7 @@
                                         [--kinds elastic_tet4 j2_tet4 j2_tet4_anp] [--json]
     python benchmarks/bench_elements.py --ab REV [--mesh gmsh|box] [--tets 120000] [--threads 1 2]
                                         [--rounds 9] [--json]
+    python benchmarks/bench_elements.py --passes [--mesh gmsh|box] [--tets 120000] [--rounds 7] [--json]
 
 Reports the median over repetitions (wall clock), min and max, the median process CPU time
 (one thread: independent of the machine's other load), the plastic fraction, the load average.
@@ -20,6 +21,13 @@ bare-step warm-up of ``perf.elements``, the yielding velocity field), and the fo
 sums, state variables, increments and energies of the two are checked for the same bits every
 round. ``--mesh gmsh`` (the default) is ``perf.elements.gmsh_cube`` renumbered by build_model, as
 in ``bench_gmsh.py``.
+
+``--passes``: where the J2 tet4-anp bare step's time goes, one thread: each pass of it timed
+alone on the same warmed-up state (element volumes, nodal pressures, J2 update and forces, node
+gather, minimum increment, kick-drift with a zero increment), ``AB_CALLS`` calls per round,
+medians over ``--rounds`` rounds of CPU ns per element, beside the whole bare step. The J2 pass
+restores its state variables before every call (the copy is timed as ``state_copy``: subtract
+it).
 """
 
 from __future__ import annotations
@@ -53,12 +61,16 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--kinds", nargs="+", default=["elastic_tet4", "j2_tet4", "j2_tet4_anp"])
     ap.add_argument("--ab", metavar="REV", help="A/B against the element kernels of git revision REV")
-    ap.add_argument("--mesh", choices=("gmsh", "box"), default="gmsh", help="--ab mesh")
+    ap.add_argument("--passes", action="store_true", help="time each pass of the bare step alone")
+    ap.add_argument("--mesh", choices=("gmsh", "box"), default="gmsh", help="--ab / --passes mesh")
     ap.add_argument("--rounds", type=int, default=9, help="--ab rounds")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     if args.ab:
         report("elements_ab", ab(args.ab, args.mesh, args.tets or 120_000, args.threads, args.rounds), args.json)
+        return
+    if args.passes:
+        report("elements_passes", passes(args.mesh, args.tets or 120_000, args.rounds), args.json)
         return
 
     from mpfem.perf.elements import build_box_model, element_benchmark
@@ -99,22 +111,89 @@ def revision_kernels(rev: str):
     return importlib.import_module(f"{prefix}solver_kernels"), sha
 
 
-def ab(rev: str, mesh_kind: str, n_tets: int, threads: list, rounds: int) -> dict:
-    """The ``--ab`` comparison (module docstring)."""
-    import numba
-
+def _j2_anp_model(mesh_kind: str, n_tets: int):
+    """(model, dt) of the J2 tet4-anp benchmark on the gmsh cube (renumbered) or the box."""
     from mpfem.mesh.primitives import box
-    from mpfem.perf.elements import BOX_EDGE, _copy_state, bare_steps, box_divisions, build_mesh_model, gmsh_cube
-    from mpfem.solver.model import new_state
-    from mpfem.solver.terms import InternalForce
+    from mpfem.perf.elements import BOX_EDGE, box_divisions, build_mesh_model, gmsh_cube
 
-    before, sha = revision_kernels(rev)
     if mesh_kind == "gmsh":
         mesh = gmsh_cube(n_tets)
     else:
         nx, ny, nz = box_divisions(n_tets)
         mesh = box((BOX_EDGE, BOX_EDGE, BOX_EDGE / nx * nz), (nx, ny, nz))
-    model, dt = build_mesh_model("j2_tet4_anp", mesh)
+    return build_mesh_model("j2_tet4_anp", mesh)
+
+
+def passes(mesh_kind: str, n_tets: int, rounds: int) -> dict:
+    """The ``--passes`` profile (module docstring)."""
+    import numba
+
+    from mpfem.perf.elements import _copy_state, bare_steps
+    from mpfem.solver import _kernels as kernels
+    from mpfem.solver.model import new_state
+    from mpfem.solver.terms import InternalForce
+
+    model, dt = _j2_anp_model(mesh_kind, n_tets)
+    geo, tab, top, rho = model.geometry, model.tables, model.topology, model.masses.elem_rho
+    (g,) = model.groups
+    b1, b2 = model.bulk_viscosity
+    previous = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        state = new_state(model)
+        state.dt = dt
+        InternalForce().apply(model, state)
+        bare_steps(model, state, dt, AB_WARMUP)
+        s = state
+        sv = s.statevars[0]
+        sv_start = sv.copy()
+        stepped = _copy_state(state)
+
+        def j2():
+            sv[:] = sv_start
+            kernels.j2_forces(g.elem_start, g.elem_stop, geo.tets, s.x, s.v, dt, geo.volume0, tab.elem_mat,
+                              tab.mat_K, tab.mat_mu, tab.hard_eps, tab.hard_sig, tab.hard_slope, tab.hard_n, rho,
+                              b1, b2, 1, s.pressure, sv, s.fe, s.elem_dt, s.w_visc)
+
+        fns = {
+            "element_volumes": lambda: kernels.element_volumes(g.elem_start, g.elem_stop, geo.tets, s.x, s.vol_cur),
+            "nodal_pressures": lambda: kernels.nodal_pressures(g.node_start, g.node_stop, top.node_ptr,
+                                                               top.node_elems, s.vol_cur, top.node_volume0,
+                                                               top.node_K, s.pressure),
+            "j2_forces": j2,
+            "state_copy": lambda: sv.__setitem__(slice(None), sv_start),
+            "gather_internal": lambda: kernels.gather_internal(top.node_ptr, top.node_slots, s.fe, s.v, dt, s.fint,
+                                                               s.force, s.w_int),
+            "min_increment": lambda: kernels.min_increment(s.elem_dt),
+            "kick_drift": lambda: kernels.kick_drift(s.force, model.masses.inv_mass, s.v, s.x, 0.0, 0.0),
+            "bare_step": lambda: bare_steps(model, stepped, dt, 1),
+        }
+        samples = {k: [] for k in fns}
+        for _ in range(rounds):
+            for name, fn in fns.items():
+                fn()
+                c0 = time.process_time()
+                for _ in range(AB_CALLS):
+                    fn()
+                samples[name].append(1e9 * (time.process_time() - c0) / (AB_CALLS * model.n_elements))
+    finally:
+        numba.set_num_threads(previous)
+    out = {"mesh": mesh_kind, "elements": model.n_elements, "nodes": model.n_nodes}
+    out["cpu_ns_per_element"] = {k: statistics.median(v) for k, v in samples.items()}
+    out["loadavg"] = list(os.getloadavg())
+    return out
+
+
+def ab(rev: str, mesh_kind: str, n_tets: int, threads: list, rounds: int) -> dict:
+    """The ``--ab`` comparison (module docstring)."""
+    import numba
+
+    from mpfem.perf.elements import _copy_state, bare_steps
+    from mpfem.solver.model import new_state
+    from mpfem.solver.terms import InternalForce
+
+    before, sha = revision_kernels(rev)
+    model, dt = _j2_anp_model(mesh_kind, n_tets)
     geo, tab, top, rho = model.geometry, model.tables, model.topology, model.masses.elem_rho
     (g,) = model.groups
     b1, b2 = model.bulk_viscosity
