@@ -136,8 +136,8 @@ def j2_update(s0, s1, s2, s3, s4, s5, G00, G01, G02, G10, G11, G12, G20, G21, G2
     incremental displacement gradient G = d(du)/dx_mid with respect to the mid-step
     configuration (row-major G_ij = d du_i / d x_j), the equivalent plastic strain eps_p, the
     current volume ratio J and the shear modulus mu (MPa); the Cauchy hardening table of
-    material ``row`` with its segment slopes (``return_map``). Out: (s0..s5 updated, new eps_p, plastic dissipation per reference volume
-    in MPa = mJ/mm^3). Equations: module docstring (dD = sym G, dW = skew G, A = dW / 2).
+    material ``row`` with its segment slopes (``return_map``). Out: (s0..s5 updated, new eps_p,
+    plastic dissipation per reference volume in MPa = mJ/mm^3). Equations: module docstring (dD = sym G, dW = skew G, A = dW / 2).
     """
     s0, s1, s2, s3, s4, s5 = hughes_winget_rotated(
         s0, s1, s2, s3, s4, s5, 0.25 * (G21 - G12), 0.25 * (G02 - G20), 0.25 * (G10 - G01))

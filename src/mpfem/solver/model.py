@@ -150,8 +150,8 @@ class Topology:
     node_elems (nnz,), node_slots (nnz,), all int32 (``INDEX``): the CSR node -> element table of
     the deterministic gather (elements around node a are node_elems[node_ptr[a]:node_ptr[a+1]], in
     ascending order; node_slots the same entries as 4 e + local, local the node's place 0..3 in
-    element e: the row of the (4 m, 3) element forces); node_volume0 (n,) sum of V0 of the elements around each
-    node, mm^3; node_K (n,) bulk modulus of the node's part, MPa.
+    element e: the row of the (4 m, 3) element forces); node_volume0 (n,) sum of V0 of the
+    elements around each node, mm^3; node_K (n,) bulk modulus of the node's part, MPa.
     """
 
     elem_part: np.ndarray
