@@ -168,15 +168,11 @@ def test_resume_gives_the_same_bits(tmp_path):
 
 
 def test_option_is_checked():
-    """A non-boolean option is an InputError naming the key; the periodic cell refuses it."""
-    from mpfem.compaction import CompactionSpec
-
+    """A non-boolean option is an InputError naming the key."""
     scene = _scene()
     scene["solver"]["contact_mass_scaling"] = "yes"
     with pytest.raises(InputError, match="solver.contact_mass_scaling"):
         mpfem.Scene.from_dict(scene)
-    with pytest.raises(InputError, match="solver.contact_mass_scaling"):
-        CompactionSpec(cell="periodic", contact_mass_scaling=True)
 
 
 #: An elastic block thrown at a fixed wall through stiff geometric springs (scale 30, so that with

@@ -114,7 +114,7 @@ class CompactionSpec:
     #: particle contact's master side: "nodal" or "facet" (contact.penalty, docs/contact.md)
     master_stiffness: str = DEFAULT_MASTER_STIFFNESS
     #: mass added to the nodes in contact so that the springs keep the target increment
-    #: (solver.contact_mass; walls and die cells)
+    #: (solver.contact_mass; walls, die and periodic cells)
     contact_mass_scaling: bool = COMPACTION_CONTACT_MASS_SCALING
     element: str = "tet4-anp"
     mass_scaling: dict | None = field(default_factory=lambda: {"target_dt": DEFAULT_TARGET_DT})
@@ -144,9 +144,6 @@ class CompactionSpec:
             raise InputError("--to-stress", "the target axial stress must be positive (MPa)")
         if self.cell not in CELL_KINDS:
             raise InputError("cell.kind", f"unknown cell {self.cell!r}", f"use one of {CELL_KINDS}")
-        if self.contact_mass_scaling and self.cell == "periodic":
-            raise InputError("solver.contact_mass_scaling", "is not available on the periodic cell",
-                             "use the walls or die cell, or leave contact_mass_scaling out")
         if self.steps is not None:
             if targets:
                 raise InputError("target", "a loading programme ([[step]]) carries its own targets",
@@ -370,7 +367,8 @@ class CompactionTest:
                           fields_every=s.fields_every, out_dir=self.out_dir, threads=s.threads,
                           progress=self._progress, stop=self._programme_done,
                           checkpoint_every=s.checkpoint_every, name="compact",
-                          spec={"builder": "compaction", "compaction": asdict(s)})
+                          spec={"builder": "compaction", "compaction": asdict(s)},
+                          contact_mass_scaling=s.contact_mass_scaling)
 
     def _probe_terms(self) -> list:
         """The damping of the moduli probe's holds (compaction.moduli), when a step probes."""
