@@ -251,8 +251,7 @@ class PeriodicContact(CheckpointedTerm):
         """(real nodes, row sums N/mm): the inner term's rows with the ghost nodes' rows added
         to their sources' (module docstring)."""
         _, rows = self.inner.penalty_springs(self.ext)
-        total = np.bincount(self.slave_src, weights=rows, minlength=self.n_real)
-        return self.spring_nodes, total[self.spring_nodes]
+        return self.spring_nodes, fold_rows(self.slave_src, rows, self.n_real, self.spring_nodes)
 
     def springs_changed(self) -> bool:
         return self.inner.springs_changed()
@@ -365,6 +364,20 @@ def image_displacement2(nodes, node_part, wrap, x, x_ref, dH):
                     if total > best:
                         best = total
     return best
+
+
+@nb.njit(cache=True)
+def fold_rows(src, rows, n, nodes):
+    """total[a] = sum of rows[i] over src[i] == a, a < n (N/mm; every slave, real and ghost, on
+    its source node, added in the order of the slaves: the bits of np.bincount), returned at
+    ``nodes``. One pass, for the selective mass term, which asks at every step."""
+    total = np.zeros(n)
+    for i in range(src.shape[0]):
+        total[src[i]] += rows[i]
+    out = np.empty(nodes.shape[0])
+    for j in range(nodes.shape[0]):
+        out[j] = total[nodes[j]]
+    return out
 
 
 @nb.njit(cache=True)

@@ -41,7 +41,11 @@ with ``springs_changed``: the pair slots within its broad-phase skin, acting now
 a wall's (plane, cylinder, symmetry plane) spring on a node only while the node's gap (``gap``,
 mm, the wall's own at this step) is below ``WALL_SKIN_FRACTION`` of the median surface edge, the
 broad phase's skin; not the walls' own, wider reach (WALL_SPRING_REACH_EDGES, contact.walls),
-which would make heavy the nodes a median edge from a wall that never touch it. A node away
+which would make heavy the nodes a median edge from a wall that never touch it. In the periodic
+cell (contact.periodic) the particle contact's rows come with every ghost node's row folded onto
+its source node: a ghost moves with its source and has its mass, so the mass added to a real
+node is that of all its images too, and a node touching its own image counts both ends of the
+spring; the cell's drive moves only the images, which carry no mass of their own. A node away
 from every wall and particle carries no spring and keeps its mass. Since the sum is taken every
 step and a node cannot cross the skin in one increment (a wall's travel per increment is bounded
 by ``increment_bound``), every node whose spring acts at a kick has its mass by then.
