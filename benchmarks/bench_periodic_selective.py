@@ -22,6 +22,8 @@ from _common import report
 
 #: Relative densities the curves are compared at (those above the final density are skipped).
 DENSITIES = (0.6, 0.65, 0.7, 0.75, 0.8, 0.85)
+#: A run to rho ends at rho less round-off (1 - 1e-16 of it): the density counts as reached.
+REACHED_TOLERANCE = 1e-9
 #: The curves are compared from the density at which the reference carries this fraction of its
 #: final stress (below it the stress is a few per cent of the final and mostly dynamic)...
 CURVE_FROM_STRESS_FRACTION = 0.05
@@ -43,7 +45,7 @@ def run(selective: bool, to_density: float, threads: int | None) -> dict:
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     s, macro = result.summary, result.macro
     rho, sigma = np.asarray(macro["relative_density"]), np.asarray(macro["Sigma_a"])
-    reached = [d for d in DENSITIES if d <= rho[-1]]
+    reached = [d for d in DENSITIES if d <= rho[-1] + REACHED_TOLERANCE]
     row = {k: s.get(k) for k in KEYS}
     row.update({"process_wall_s": wall, "process_cpu_s": cpu, "solver_wall_s": s.get("wall_s"),
                 "elements": int(result.result.model.n_elements),
