@@ -130,7 +130,7 @@ def test_periodic_selective_keeps_momentum_zero_and_masses_only_grow(selective_r
     """Nothing outside the sphere and its images acts on it, and every contact force on an image
     lands on its source (action and reaction on real nodes): the total momentum starts at zero
     and stays zero, also while the selective term adds mass (v' = m v / m'). Measured: at most
-    2.0e-14 of sum |m v| (round-off of the sums over ~1 000 nodes); asserted 1e-12 (float64's
+    2.0e-14 of sum |m v| (round-off of the sums over 388 nodes); asserted 1e-12 (float64's
     2.2e-16 times the 3 832 steps, each adding its round-off). Masses never fall (no step with a
     lighter node), they grow only on surface nodes, and the six poles, which touch the images
     from the start, are among them."""
