@@ -107,6 +107,15 @@ def test_a_die_cell_on_a_packing_without_a_die_says_so(tmp_path):
         CompactionTest(CompactionSpec(**read_config(f)["spec"]), packing=cube_cell())
 
 
+def test_mass_springs_on_the_periodic_cell_are_refused_not_ignored():
+    """The periodic cell's ghost images carry no mass, so it builds geometric springs only: a
+    spec asking it for mass-based springs is an InputError naming contact.stiffness (before,
+    the key was silently ignored there)."""
+    with pytest.raises(InputError, match="contact.stiffness"):
+        CompactionSpec(cell="periodic", stiffness="mass")
+    CompactionSpec(cell="periodic")  # the default (geometric) is accepted
+
+
 def test_a_programme_file_runs_load_unload_reload_through_the_cli(tmp_path, capsys):
     """The file's three steps run in one simulation: the summary has one entry per step, the
     springback strain and the unloading modulus of the unloading step at top level, the curve

@@ -159,6 +159,9 @@ class CompactionSpec:
             raise InputError("cell.wall_friction", f"must be >= 0, got {self.wall_friction}")
         if self.diameter is not None and not self.diameter > 0:
             raise InputError("cell.diameter", f"must be positive (mm), got {self.diameter}")
+        if self.cell == "periodic" and self.stiffness != "geometric":
+            raise InputError("contact.stiffness", f"{self.stiffness!r} springs are not available on the periodic "
+                             "cell (its ghost images carry no mass)", 'use "geometric" (the default) there')
         self.hardening = tuple(tuple(float(c) for c in row) for row in self.hardening)
         for m in (self.materials or {}).values():  # JSON gives lists back; keep rows as tuples
             if "hardening" in m:
