@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mpfem.errors import InputError
+from mpfem.mesh._packing_kernels import pair_overlaps
 from mpfem.mesh.granule import Granule, random_granule
 
 #: Defaults: MCC granules of the thesis (radius about 0.4-0.45 mm).
@@ -148,17 +149,10 @@ def _pair_overlaps(c, rel, bound, gap, with_gradient=False, cell=None):
     do/dc_j = (I - u u^T)(v_i - v_j) / d - u (a granule's own image, i = j: the two cancel).
     """
     i, j, shift = _candidate_pairs(c, bound, gap, cell)
-    d = c[j] + shift - c[i]
-    dist = np.maximum(np.linalg.norm(d, axis=1), 1e-300)
-    u = d / dist[:, None]
-    vi = rel[i, np.einsum("pvk,pk->pv", rel[i], u).argmax(axis=1)] if len(i) else np.empty((0, 3))
-    vj = rel[j, np.einsum("pvk,pk->pv", rel[j], -u).argmax(axis=1)] if len(i) else np.empty((0, 3))
-    w = vi - vj
-    o = np.einsum("pk,pk->p", w, u) + gap - dist
+    o, grad_j = pair_overlaps(np.ascontiguousarray(c, dtype=np.float64), rel, i, j,
+                              np.ascontiguousarray(shift, dtype=np.float64), float(gap), bool(with_gradient))
     if not with_gradient:
         return i, j, o
-    wu = np.einsum("pk,pk->p", w, u)
-    grad_j = (w - wu[:, None] * u) / dist[:, None] - u
     return i, j, o, grad_j
 
 
@@ -486,7 +480,7 @@ def _rsa(rng, edges, bound, lo_ext, hi_ext, wall_gap, gap, cylinder=False, perio
                 d -= edges * np.round(d / edges)
                 if np.all(np.linalg.norm(d, axis=1) >= bound[k] + bound[placed] + gap):
                     break
-            elif all(np.linalg.norm(x - c[m]) >= bound[k] + bound[m] + gap for m in placed):
+            elif np.all(np.linalg.norm(x - c[placed], axis=1) >= bound[k] + bound[placed] + gap):
                 break
         else:
             raise InputError("n", f"could not place {len(bound)} granules at the start density",
