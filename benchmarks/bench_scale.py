@@ -5,7 +5,8 @@ element-step (and the element kernel's share of it), contact share, memory per e
 ALLKE/ALLIE, then the issue's targets (met, or missed by how much) and the log-log slope of the
 contact time against the surface nodes. The same as ``mpfem bench --scale``.
 
-    python benchmarks/bench_scale.py [--sizes 27,216,1000] [--threads 1] [--partial 1000=300] [--json]
+    python benchmarks/bench_scale.py [--sizes 27,216,1000] [--threads 1] [--partial 1000=300]
+        [--contact-mass-scaling on|off] [--json]
 
 ``--partial N=STEPS`` runs that size for STEPS steps only and extrapolates the full run
 (labelled so). See ``mpfem.perf.scale`` for the method and docs/performance.md for figures.
@@ -25,12 +26,15 @@ def main(argv=None):
     ap.add_argument("--sizes", default="27,216,1000")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--partial", default="", help="N=STEPS,...: partial runs, extrapolated")
+    ap.add_argument("--contact-mass-scaling", choices=("on", "off"), default=None,
+                    help="mass added to the nodes in contact (default: the compaction default)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     from mpfem.perf.scale import format_table, parse_sizes, run_scale
 
     partial = {int(n): int(s) for n, s in (p.split("=") for p in args.partial.split(",") if p)}
-    out = run_scale(parse_sizes(args.sizes), threads=args.threads, partial=partial,
+    cms = None if args.contact_mass_scaling is None else args.contact_mass_scaling == "on"
+    out = run_scale(parse_sizes(args.sizes), threads=args.threads, partial=partial, contact_mass_scaling=cms,
                     progress=lambda m: print(m, file=sys.stderr, flush=True))
     print(json.dumps(out, indent=1, default=float) if args.json else format_table(out))
     RESULTS.mkdir(exist_ok=True)

@@ -50,6 +50,9 @@ def register(subparsers) -> None:
                         "either; an error if the granules jam before --density (default 0.55)")
     q.add_argument("--subdivisions", type=int, default=None, help="icosphere level of the surfaces (2: 320 faces)")
     q.add_argument("--workers", type=int, default=None)
+    q.add_argument("--mesh", choices=("template", "each"), default="template",
+                   help="template: map a gmsh mesh of the unit icosphere onto every granule (one gmsh call per "
+                        "size class; default); each: mesh every granule with gmsh (--workers processes)")
     q.add_argument("--lattice", choices=("sc", "bcc", "fcc"), default=None,
                    help="a lattice of equal spheres instead (box = the periodic cell): with --cells, --radius, "
                         "--spacing, --mesh-size")
@@ -124,7 +127,7 @@ def _packing(args) -> int:
     if args.periodic:
         options["periodic"] = True
     gen = random_packing(args.n, seed=args.seed, **options)
-    packing, meshed = mesh_packing(gen, workers=args.workers)
+    packing, meshed = mesh_packing(gen, workers=args.workers, mesh=args.mesh)
     if fractions:
         assign_materials(packing, fractions, args.seed)
     path = write_packing(packing, args.out)

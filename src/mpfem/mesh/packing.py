@@ -92,6 +92,19 @@ DEFAULT_PERIODIC_DENSITY = 0.55
 IMAGE_SHIFTS = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)], dtype=np.float64)
 
 
+#: How ``mesh_packing`` meshes the granules: "template" maps a gmsh mesh of the unit icosphere
+#: onto each granule (``template_meshes``), "each" meshes every granule with gmsh.
+PACKING_MESHES = ("template", "each")
+DEFAULT_PACKING_MESH = "template"
+#: Template meshing: one unit-icosphere mesh per geometric bin of the relative element size
+#: (size / radius) of this ratio, so a granule's interior size is within sqrt(1.05) - 1 = 2.5 %
+#: of the one gmsh would be given on its own.
+TEMPLATE_SIZE_RATIO = 1.05
+#: A template node is one of the icosphere's vertices when it lies this close to it (gmsh keeps
+#: the input vertices of a surface it does not remesh, so their coordinates come back exactly).
+TEMPLATE_MATCH_TOLERANCE = 1e-12
+
+
 @dataclass
 class GeneratedPacking:
     """Granules and their surfaces in a box (mm). ``surfaces[i]`` = (vertices (n, 3), faces (k, 3))."""
@@ -501,25 +514,90 @@ def overlaps(packing: GeneratedPacking) -> np.ndarray:
 
 
 def mesh_packing(generated: GeneratedPacking, size: float | None = None, *, workers: int | None = None,
-                 source: str = ""):
+                 source: str = "", mesh: str = DEFAULT_PACKING_MESH):
     """Tet-mesh every granule of ``generated`` (surface triangles kept, so non-overlap carries
-    over exactly) and return a ``Packing`` (see ``mpfem.mesh.packing_io``).
+    over exactly) and return a ``Packing`` (see ``mpfem.mesh.packing_io``) and the meshed particles.
 
     ``size`` (mm) caps the interior element size; default: the mean surface edge length.
+    ``mesh``: "template" (default) maps a few gmsh meshes of the unit icosphere onto the granules
+    (``template_meshes``: one gmsh call per size class instead of one per granule); "each"
+    meshes every granule with gmsh on its own (``workers`` processes).
     """
     from mpfem.mesh.meshing import mesh_surfaces
     from mpfem.mesh.packing_io import Packing, Particle
 
+    if mesh not in PACKING_MESHES:
+        raise InputError("mesh", f"unknown packing mesh {mesh!r}", f"use one of {', '.join(PACKING_MESHES)}")
     if size is None:
         v, f = generated.surfaces[0]
         e = v[f[:, [1, 2, 0]]] - v[f]
         size = float(np.linalg.norm(e, axis=2).mean())
-    meshed = mesh_surfaces(generated.surfaces, size, remesh=False, workers=workers)
+    if mesh == "template":
+        meshed = template_meshes(generated, size)
+    else:
+        meshed = mesh_surfaces(generated.surfaces, size, remesh=False, workers=workers)
     particles = [Particle.from_mesh(k, m.mesh, surface=generated.surfaces[k]) for k, m in enumerate(meshed)]
     if not source:
         source = "mpfem.mesh.packing.random_packing(" + ", ".join(f"{k}={v!r}" for k, v in generated.params.items()) + ")"
+        if mesh == "template":
+            source += "; meshed from unit-icosphere templates (mesh_packing(mesh='template'))"
     return (Packing(generated.box_min, generated.box_max, particles, None, source, generated.cylinder,
                     generated.periodic), meshed)
+
+
+def template_meshes(generated: GeneratedPacking, size: float) -> list:
+    """Every granule's tet mesh mapped from a gmsh mesh of the unit icosphere (``MeshedParticle``s).
+
+    Each granule's surface is the unit icosphere u mapped to c + u r(u) (``Granule.surface``),
+    the same triangles for all. The unit icosphere is meshed once per size class (the relative
+    size ``size`` / R of the granules of radius R in a geometric bin of ratio
+    ``TEMPLATE_SIZE_RATIO``, meshed at the bin's geometric mean), and a template node p goes to
+
+        x = c + p r(p / |p|)          (the star-shaped map of the unit ball onto the granule),
+
+    its surface nodes exactly to the granule's surface vertices (the triangles that were checked
+    for overlaps, node for node, as with ``mesh="each"``). The map is smooth away from the centre
+    with Jacobian R (1 + delta) near the identity for a few per cent of roughness, so the
+    elements keep gmsh's quality to within a few per cent; a granule whose mapped mesh would
+    have an inverted element is meshed by gmsh on its own instead."""
+    from scipy.spatial import cKDTree
+
+    from mpfem.mesh.core import TetMesh
+    from mpfem.mesh.granule import icosphere
+    from mpfem.mesh.meshing import MeshedParticle, mesh_surface, surface_volume
+    from mpfem.mesh.quality import quality_report
+
+    u, faces = icosphere(int(generated.params.get("subdivisions", DEFAULT_SUBDIVISIONS)))
+    if any(f.shape != faces.shape or not np.array_equal(f, faces) for _, f in generated.surfaces):
+        raise InputError("mesh", "template meshing needs the generator's icosphere surfaces",
+                         "mesh the packing with mesh='each'")
+    radii = np.array([g.radius for g in generated.granules])
+    classes = np.floor(np.log(size / radii) / np.log(TEMPLATE_SIZE_RATIO)).astype(np.int64)
+    templates = {}
+    for k in np.unique(classes):
+        rel_size = TEMPLATE_SIZE_RATIO ** (k + 0.5)
+        unit = mesh_surface(u, faces, rel_size, remesh=False, field="unit icosphere template").mesh
+        dist, vertex = cKDTree(u).query(unit.points)
+        on_surface = dist <= TEMPLATE_MATCH_TOLERANCE
+        if np.count_nonzero(on_surface) != len(u):
+            raise RuntimeError("the template mesh does not keep the icosphere's vertices")  # gmsh keeps them
+        templates[k] = (unit, on_surface, vertex[on_surface])
+    out = []
+    for idx, (g, (verts, _)) in enumerate(zip(generated.granules, generated.surfaces)):
+        unit, on_surface, vertex = templates[classes[idx]]
+        p = unit.points
+        rho = np.linalg.norm(p, axis=1)
+        direction = p / np.where(rho > 0, rho, 1.0)[:, None]
+        points = g.center + p * g.radius_at(direction)[:, None]
+        points[on_surface] = verts[vertex]
+        mapped = TetMesh(points, unit.tets.copy())
+        if np.all(mapped.volumes() > 0):
+            m = mapped.checked(f"particle {idx}")
+            out.append(MeshedParticle(mesh=m, quality=quality_report(m), faces=int(len(faces)),
+                                      surface_volume=surface_volume(verts, faces)))
+        else:
+            out.append(mesh_surface(verts, faces, size, remesh=False, field=f"particle {idx}"))
+    return out
 
 
 #: Volume fractions of --material-fraction must sum to 1 within this (round-off of decimals

@@ -1,5 +1,5 @@
 """``mpfem bench [--quick] [--json] [--size S] [--only SECTION ...] [--out DIR]``,
-``mpfem bench --scale [--sizes 27,216,1000] [--threads N] [--partial N=STEPS,...] [--json]`` and
+``mpfem bench --scale [--sizes 27,216,1000] [--threads N] [--partial N=STEPS,...] [--contact-mass-scaling on|off] [--json]`` and
 ``mpfem export inp SCENE.toml OUT.inp [--walls boundary|rigid] [--dt S]``."""
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ def register(subparsers) -> None:
     p.add_argument("--threads", type=int, default=1, help="--scale: numba threads (default 1)")
     p.add_argument("--partial", metavar="N=STEPS,...",
                    help="--scale: run these sizes for STEPS steps only and extrapolate the full run")
+    p.add_argument("--contact-mass-scaling", choices=("on", "off"), default=None,
+                   help="--scale: mass added to the nodes in contact (default: the compaction default)")
     p.set_defaults(func=_bench)
 
     e = subparsers.add_parser("export", help="export a scene to another solver's input format",
@@ -88,7 +90,8 @@ def _bench_scale(args) -> int:
     def progress(msg):
         print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
 
-    out = run_scale(sizes, threads=args.threads, partial=partial, progress=progress)
+    cms = None if args.contact_mass_scaling is None else args.contact_mass_scaling == "on"
+    out = run_scale(sizes, threads=args.threads, partial=partial, progress=progress, contact_mass_scaling=cms)
     print(json.dumps(out, default=float) if args.json else format_table(out))
     return 0
 

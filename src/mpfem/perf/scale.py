@@ -6,7 +6,7 @@ the same generator as ``mpfem packing --n 27 --seed 6``); the others are made on
 ``mpfem packing --n N --seed PACKING_SEED`` and cached (``benchmarks/results/packings/`` by
 default), with the generation time kept beside them (``generation.json``).
 
-Each size runs in a fresh process (``python -m mpfem.perf.scale PACKING THREADS MAX_STEPS``), so
+Each size runs in a fresh process (``python -m mpfem.perf.scale PACKING THREADS MAX_STEPS [CMS]``), so
 that the peak resident memory (``ru_maxrss``) is that run's alone. The run is the compaction job
 as ``mpfem compact`` builds it (``CompactionTest``, the shipped defaults), with every term's
 ``apply`` and the element forces wrapped in a timer. Figures per run:
@@ -24,7 +24,10 @@ as ``mpfem compact`` builds it (``CompactionTest``, the shipped defaults), with 
   node and step, flat when contact scales linearly with the surface; ``pair_slots_final`` and
   ``candidates_final`` the broad phase's (slave node, other part) slots and candidate facets at
   the end;
-- ``bytes_per_element``: peak RSS over tets;
+- ``bytes_per_element``: peak RSS over tets; ``peak_rss_bytes`` that peak (bytes) and
+  ``build_peak_rss_bytes`` the peak when the model is built, before the first step;
+- ``contact_mass_scaling``: whether the run added mass to the nodes in contact (``CMS`` = on, off
+  or default: the compaction default), ``contact_added_mass_max`` the summary's figure;
 - ``ke_ie``: the summary's ``max_ke_ie_ratio`` (largest ALLKE/ALLIE over the second half).
 
 With ``MAX_STEPS`` > 0 the run stops after that many steps (a partial run): the per-step cost is
@@ -64,6 +67,10 @@ TARGET_ALL_IN_OVER_ELEMENT = 1.5
 PARTIAL_SKIP_FRACTION = 0.25
 #: Particles of the embedded default packing (the default job).
 DEFAULT_PARTICLES = 27
+#: ``ru_maxrss`` is in kibibytes on Linux.
+RSS_UNIT_BYTES = 1024
+#: The child process's word for ``contact_mass_scaling`` (None: the compaction default).
+_CMS_WORDS = {None: "default", True: "on", False: "off"}
 
 
 def default_cache() -> Path:
@@ -112,8 +119,10 @@ def _timed(obj, name: str, timers: dict, key: str) -> None:
     setattr(obj, name, wrapper)
 
 
-def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_density: float = TO_DENSITY) -> dict:
-    """One closed-die run of ``packing`` (None: the default) in this process; see the module docstring."""
+def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_density: float = TO_DENSITY,
+              contact_mass_scaling: bool | None = None) -> dict:
+    """One closed-die run of ``packing`` (None: the default) in this process; see the module docstring.
+    ``contact_mass_scaling``: the compaction option of that name (None: the compaction default)."""
     import numba
 
     from mpfem.compaction import CompactionSpec, CompactionTest
@@ -121,7 +130,8 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
     t_import = time.perf_counter()
     threads = min(threads, numba.config.NUMBA_NUM_THREADS)  # the threads the run gets (NUMBA_NUM_THREADS caps them)
     numba.set_num_threads(threads)
-    test = CompactionTest(CompactionSpec(packing=packing, to_density=to_density, threads=threads))
+    options = {} if contact_mass_scaling is None else {"contact_mass_scaling": bool(contact_mass_scaling)}
+    test = CompactionTest(CompactionSpec(packing=packing, to_density=to_density, threads=threads, **options))
     timers: dict[str, float] = {}
     stamps: list[tuple[int, float, float]] = []
     build = test.simulation
@@ -129,6 +139,7 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
 
     def simulation():
         sim = build()
+        holder["build_rss"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * RSS_UNIT_BYTES
         if max_steps > 0:
             sim.max_steps = max_steps
         _timed(sim.internal, "apply", timers, "elements")
@@ -175,7 +186,11 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
     out["broad_phase_builds"] = s.get("contact.broad_phase_builds")
     out["pair_slots_final"] = contact.search.n_slots if contact is not None else 0
     out["candidates_final"] = contact.search.n_candidates if contact is not None else 0
-    out["bytes_per_element"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / tets
+    out["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * RSS_UNIT_BYTES
+    out["build_peak_rss_bytes"] = holder.get("build_rss")
+    out["bytes_per_element"] = out["peak_rss_bytes"] / tets
+    out["contact_mass_scaling"] = bool(test.spec.contact_mass_scaling)
+    out["contact_added_mass_max"] = s.get("contact_added_mass_max")
     out["ke_ie"] = s.get("max_ke_ie_ratio")
     out["axial_stress_final"] = s.get("axial_stress_final")
     out["relative_density_final"] = s.get("relative_density_final")
@@ -200,9 +215,11 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
     return out
 
 
-def run_child(packing: str | None, threads: int, max_steps: int, timeout: float | None = None) -> dict:
+def run_child(packing: str | None, threads: int, max_steps: int, timeout: float | None = None,
+              contact_mass_scaling: bool | None = None) -> dict:
     """``scale_run`` in a fresh process (its own peak RSS); raises RuntimeError if it fails."""
-    cmd = [sys.executable, "-m", "mpfem.perf.scale", packing or "default", str(threads), str(max_steps)]
+    cmd = [sys.executable, "-m", "mpfem.perf.scale", packing or "default", str(threads), str(max_steps),
+           _CMS_WORDS[contact_mass_scaling]]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     if proc.returncode != 0:
         raise RuntimeError(f"scale run {packing or 'default'} failed: {proc.stderr.strip()[-800:]}")
@@ -257,9 +274,11 @@ def linear_fit(rows: list[dict]) -> dict | None:
             "contact_cpu_s_per_step": [float(v) for v in np.exp(y)]}
 
 
-def run_scale(sizes=SIZES, threads: int = 1, partial: dict | None = None, cache=None, progress=print) -> dict:
+def run_scale(sizes=SIZES, threads: int = 1, partial: dict | None = None, cache=None, progress=print,
+              contact_mass_scaling: bool | None = None) -> dict:
     """Every size of ``sizes`` (particles), each in its own process; ``partial`` {n: max_steps}
-    runs those sizes partially (module docstring). Returns {"rows", "targets", "contact_scaling"}."""
+    runs those sizes partially (module docstring); ``contact_mass_scaling`` as ``scale_run``.
+    Returns {"rows", "targets", "contact_scaling"}."""
     partial = partial or {}
     rows = []
     for n in sizes:
@@ -268,7 +287,7 @@ def run_scale(sizes=SIZES, threads: int = 1, partial: dict | None = None, cache=
             progress(f"[bench --scale] {n} particles, {threads} thread(s)"
                      + (f", {partial[n]} steps (partial)" if partial.get(n) else "")
                      + f" ... (load {os.getloadavg()[0]:.2f})")
-        row = run_child(path, threads, int(partial.get(n, 0)))
+        row = run_child(path, threads, int(partial.get(n, 0)), contact_mass_scaling=contact_mass_scaling)
         row["packing"] = gen.get("source")
         row["generation_s"] = gen.get("generation_s")
         rows.append(row)
@@ -322,7 +341,8 @@ def parse_sizes(text: str) -> tuple[int, ...]:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     packing = None if argv[0] == "default" else argv[0]
-    print(json.dumps(scale_run(packing, int(argv[1]), int(argv[2])), default=float))
+    cms = {word: value for value, word in _CMS_WORDS.items()}[argv[3] if len(argv) > 3 else "default"]
+    print(json.dumps(scale_run(packing, int(argv[1]), int(argv[2]), contact_mass_scaling=cms), default=float))
     return 0
 
 

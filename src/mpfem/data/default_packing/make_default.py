@@ -20,7 +20,7 @@ def make_default(folder: str | Path) -> Path:
     from mpfem.mesh.packing_io import write_packing
 
     generated = random_packing(**PARAMS)
-    packing, _ = mesh_packing(generated, workers=2)
+    packing, _ = mesh_packing(generated, workers=2, mesh="each")
     return write_packing(packing, folder)
 
 
