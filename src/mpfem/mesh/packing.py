@@ -477,29 +477,28 @@ def _rsa(rng, edges, bound, lo_ext, hi_ext, wall_gap, gap, cylinder=False, perio
     so all are)."""
     order = np.argsort(-bound)
     c = np.zeros((len(bound), 3))
-    placed = []
-    for k in order:
+    placed_c, placed_bound = np.zeros((len(bound), 3)), np.zeros(len(bound))  # the first m placed, in order
+    for m, k in enumerate(order):
         if periodic:
             lo, hi = np.zeros(3), edges
         else:
             lo, hi = wall_gap + lo_ext[k], edges - wall_gap - hi_ext[k]
+        reach = bound[k] + placed_bound[:m] + gap
         for _ in range(RSA_ATTEMPTS):
             x = lo + rng.random(3) * (hi - lo)
             off_axis = math.hypot(x[0] - 0.5 * edges[0], x[1] - 0.5 * edges[1])
             if cylinder and off_axis > 0.5 * edges[0] - wall_gap - bound[k]:
                 continue
+            d = x - placed_c[:m]
             if periodic:
-                d = x - c[placed]
                 d -= edges * np.round(d / edges)
-                if np.all(np.linalg.norm(d, axis=1) >= bound[k] + bound[placed] + gap):
-                    break
-            elif np.all(np.linalg.norm(x - c[placed], axis=1) >= bound[k] + bound[placed] + gap):
+            if np.all(np.linalg.norm(d, axis=1) >= reach):
                 break
         else:
             raise InputError("n", f"could not place {len(bound)} granules at the start density",
                              "this is a bug for densities below 0.3; report it")
-        c[k] = x
-        placed.append(k)
+        c[k] = placed_c[m] = x
+        placed_bound[m] = bound[k]
     return c
 
 
