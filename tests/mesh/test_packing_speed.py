@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mpfem.mesh import packing as P
-from mpfem.mesh._packing_kernels import pair_overlaps
+from mpfem.mesh._packing_kernels import NO_TABLES, pair_overlaps, support_tables
 from mpfem.mesh.core import boundary_faces
 
 DEFAULT_PACKING = Path(P.__file__).resolve().parents[1] / "data" / "default_packing"
@@ -39,17 +39,39 @@ def _centred(gen):
 
 
 @pytest.mark.parametrize("periodic", [False, True])
-def test_overlap_kernel_has_the_numpy_bits(small, periodic):
+@pytest.mark.parametrize("climb", [False, True])
+def test_overlap_kernel_has_the_numpy_bits(small, periodic, climb):
+    """Every vertex tested, or the climb over each granule's hull (the generator's way): the
+    NumPy expressions' overlaps and gradients, bit for bit."""
     c, rel, bound = _centred(small)
     # pushed together so that pairs overlap (o > 0) as well as not
     c = c * 0.8
     cell = 0.8 * (small.box_max - small.box_min) if periodic else None
     i, j, shift = P._candidate_pairs(c, bound, 0.01, cell)
     assert len(i) > 10
-    o, grad = pair_overlaps(c, rel, i, j, shift, 0.01, True)
+    tables = support_tables(rel) if climb else NO_TABLES
+    o, grad = pair_overlaps(c, rel, i, j, shift, 0.01, True, *tables)
     o_ref, grad_ref = _numpy_overlaps(c, rel, i, j, shift, 0.01)
     assert np.any(o > 0) and np.any(o < 0)
     assert np.array_equal(o, o_ref) and np.array_equal(grad, grad_ref)  # bit for bit
+
+
+def test_hull_climb_finds_the_support_vertex_in_every_direction(small):
+    """The climb's vertex maximises v . u over all the granule's vertices (brute force) for
+    20,000 random directions per granule, ties included (the same index)."""
+    _, rel, _ = _centred(small)
+    tables = support_tables(rel)
+    rng = np.random.default_rng(0)
+    n = len(rel)
+    u = rng.normal(size=(20_000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    for k in range(n):
+        # pairs (k, k) at distance 1 along u give o = h_k(u) + h_k(-u) + gap - 1: both vertices used
+        c = np.zeros((1, 3))
+        i = np.zeros(len(u), dtype=np.int64)
+        o_climb, g_climb = pair_overlaps(c, rel[k:k + 1], i, i, u, 0.0, True, tables[0][k:k + 1], tables[1][k:k + 1])
+        o_all, g_all = pair_overlaps(c, rel[k:k + 1], i, i, u, 0.0, True, *NO_TABLES)
+        assert np.array_equal(o_climb, o_all) and np.array_equal(g_climb, g_all)  # the same vertices
 
 
 def test_overlap_gradient_is_the_derivative(small):
@@ -57,15 +79,15 @@ def test_overlap_gradient_is_the_derivative(small):
     c, rel, bound = _centred(small)
     c = c * 0.8
     i, j, shift = P._candidate_pairs(c, bound, 0.01)
-    o, grad = pair_overlaps(c, rel, i, j, shift, 0.01, True)
+    o, grad = pair_overlaps(c, rel, i, j, shift, 0.01, True, *NO_TABLES)
     h = 1e-7  # mm: the maximisers do not switch over it; the error is O(h^2 / d) ~ 1e-14
     for p in range(min(len(i), 12)):
         for k in range(3):
             cp, cm = c.copy(), c.copy()
             cp[j[p], k] += h
             cm[j[p], k] -= h
-            fd = (pair_overlaps(cp, rel, i[p:p + 1], j[p:p + 1], shift[p:p + 1], 0.01, False)[0][0]
-                  - pair_overlaps(cm, rel, i[p:p + 1], j[p:p + 1], shift[p:p + 1], 0.01, False)[0][0]) / (2 * h)
+            fd = (pair_overlaps(cp, rel, i[p:p + 1], j[p:p + 1], shift[p:p + 1], 0.01, False, *NO_TABLES)[0][0]
+                  - pair_overlaps(cm, rel, i[p:p + 1], j[p:p + 1], shift[p:p + 1], 0.01, False, *NO_TABLES)[0][0]) / (2 * h)
             assert fd == pytest.approx(grad[p, k], abs=1e-6)
 
 

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mpfem.errors import InputError
-from mpfem.mesh._packing_kernels import pair_overlaps
+from mpfem.mesh._packing_kernels import NO_TABLES, pair_overlaps, support_tables
 from mpfem.mesh.granule import Granule, random_granule
 
 #: Defaults: MCC granules of the thesis (radius about 0.4-0.45 mm).
@@ -153,9 +153,10 @@ def _candidate_pairs(c, bound, gap, cell=None):
     return i[near], j[near], shift[near]
 
 
-def _pair_overlaps(c, rel, bound, gap, with_gradient=False, cell=None):
+def _pair_overlaps(c, rel, bound, gap, with_gradient=False, cell=None, tables=NO_TABLES):
     """Overlap o_ij = h_i(u) + h_j(-u) + gap - d (mm) of the near pairs, u = (c_j + shift - c_i) / d
-    (``_candidate_pairs``; ``cell``: the periodic box's edges, mm, or None).
+    (``_candidate_pairs``; ``cell``: the periodic box's edges, mm, or None; ``tables``: the support
+    vertices' hull-climb tables, ``_packing_kernels.support_tables(rel)``, or every vertex tested).
 
     With ``with_gradient`` also returns do/dc_j (= -do/dc_i), (p, 3): with the maximising vertices
     v_i, v_j of the support functions, o = (v_i - v_j) . u + gap - d, so
@@ -163,7 +164,7 @@ def _pair_overlaps(c, rel, bound, gap, with_gradient=False, cell=None):
     """
     i, j, shift = _candidate_pairs(c, bound, gap, cell)
     o, grad_j = pair_overlaps(np.ascontiguousarray(c, dtype=np.float64), rel, i, j,
-                              np.ascontiguousarray(shift, dtype=np.float64), float(gap), bool(with_gradient))
+                              np.ascontiguousarray(shift, dtype=np.float64), float(gap), bool(with_gradient), *tables)
     if not with_gradient:
         return i, j, o
     return i, j, o, grad_j
@@ -223,7 +224,7 @@ def _lbfgs(fun, x, max_iter, memory=LBFGS_MEMORY):
 
 
 def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_iter, cylinder=False,
-           periodic=False):
+           periodic=False, tables=NO_TABLES):
     """Remove overlaps: minimise E = sum max(0, o_ij)^2 over the centres with the walls as bounds
     (``_lbfgs``, walls as penalties), aiming at a slightly larger gap so that the exact check below passes.
     ``cylinder``: the granules also stay inside the cylinder inscribed in the box along z (axis
@@ -250,7 +251,7 @@ def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_i
 
     def energy(x):
         cc = x.reshape(n, 3)
-        i, j, o, gj = _pair_overlaps(cc, rel, bound, aim, with_gradient=True, cell=cell)
+        i, j, o, gj = _pair_overlaps(cc, rel, bound, aim, with_gradient=True, cell=cell, tables=tables)
         pos = o > 0
         i, j, o, gj = i[pos], j[pos], o[pos], gj[pos]
         g = np.zeros((n, 3))
@@ -271,7 +272,7 @@ def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_i
     c = _inside(np.clip(x.reshape(n, 3), lo, hi), axis_xy, reach, cylinder)
     if periodic:
         c = box_min + np.mod(c - box_min, cell)
-    _, _, o = _pair_overlaps(c, rel, bound, gap, cell=cell)
+    _, _, o = _pair_overlaps(c, rel, bound, gap, cell=cell)  # the check: every vertex tested
     return c, not np.any(o > 0)
 
 
@@ -421,12 +422,13 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
         start = target * scale
     box_min = np.zeros(3)
     c = _rsa(rng, start, bound, lo_ext, hi_ext, wall_gap, particle_gap, cylinder is not None, periodic)
+    tables = support_tables(rel)  # the support vertices by a climb over each granule's hull
 
     def relax(moved, trial):
         if periodic and np.any(trial < min_edge):
             return moved, False
         return _relax(moved, rel, bound, lo_ext, hi_ext, box_min, trial, particle_gap, wall_gap,
-                      MAX_RELAX_ITERATIONS, cylinder is not None, periodic)
+                      MAX_RELAX_ITERATIONS, cylinder is not None, periodic, tables)
 
     c, edges, jammed = _compress(c, start, target, box is not None, solid, target_density, max_aspect, relax)
     if periodic and box is None and jammed:
