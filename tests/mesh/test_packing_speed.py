@@ -86,8 +86,8 @@ def test_overlap_gradient_is_the_derivative(small):
             cp, cm = c.copy(), c.copy()
             cp[j[p], k] += h
             cm[j[p], k] -= h
-            fd = (pair_overlaps(cp, rel, i[p:p + 1], j[p:p + 1], shift[p:p + 1], 0.01, False, *NO_TABLES)[0][0]
-                  - pair_overlaps(cm, rel, i[p:p + 1], j[p:p + 1], shift[p:p + 1], 0.01, False, *NO_TABLES)[0][0]) / (2 * h)
+            one = (i[p:p + 1], j[p:p + 1], shift[p:p + 1], 0.01, False, *NO_TABLES)
+            fd = (pair_overlaps(cp, rel, *one)[0][0] - pair_overlaps(cm, rel, *one)[0][0]) / (2 * h)
             assert fd == pytest.approx(grad[p, k], abs=1e-6)
 
 

@@ -45,3 +45,16 @@ def test_regression_target_lines_say_by_how_much():
     lines = scale.target_lines(rows)
     assert "MISSED by 2.00x" in lines[0] and "met" in lines[1]
     assert "met" in lines[2] and "MISSED by 2.00x" in lines[3]
+
+
+def test_partial_run_with_contact_mass_scaling_takes_the_target_increment(capsys):
+    # --contact-mass-scaling on: mass is added to the nodes in contact so that the penalty
+    # springs do not cut the increment; the run's increment is the mass-scaling target (the
+    # reference: the model's target_dt), and the memory figures are there
+    assert main(["bench", "--scale", "--sizes", "27", "--partial", "27=10", "--contact-mass-scaling", "on",
+                 "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)["rows"]
+    assert row["contact_mass_scaling"] is True
+    assert row["dt"] == pytest.approx(row["target_dt"], rel=1e-12)
+    assert 0 < row["build_peak_rss_bytes"] <= row["peak_rss_bytes"]
+    assert row["bytes_per_element"] == pytest.approx(row["peak_rss_bytes"] / row["tets"])

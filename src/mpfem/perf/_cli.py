@@ -1,5 +1,6 @@
 """``mpfem bench [--quick] [--json] [--size S] [--only SECTION ...] [--out DIR]``,
-``mpfem bench --scale [--sizes 27,216,1000] [--threads N] [--partial N=STEPS,...] [--contact-mass-scaling on|off] [--json]`` and
+``mpfem bench --scale [--sizes 27,216,1000] [--threads N] [--partial N=STEPS,...]
+[--contact-mass-scaling on|off] [--json]`` and
 ``mpfem export inp SCENE.toml OUT.inp [--walls boundary|rigid] [--dt S]``."""
 
 from __future__ import annotations
