@@ -558,9 +558,10 @@ def template_meshes(generated: GeneratedPacking, size: float) -> list:
 
     its surface nodes exactly to the granule's surface vertices (the triangles that were checked
     for overlaps, node for node, as with ``mesh="each"``). The map is smooth away from the centre
-    with Jacobian R (1 + delta) near the identity for a few per cent of roughness, so the
-    elements keep gmsh's quality to within a few per cent; a granule whose mapped mesh would
-    have an inverted element is meshed by gmsh on its own instead."""
+    and close to the scaling by R for a few per cent of roughness, so the elements keep most of
+    gmsh's quality (16 granules: mean radius ratio 0.825 against 0.835 meshed one by one; the worst
+    of 10,000 granules 0.26); a granule whose mapped mesh would have an inverted or degenerate
+    element is meshed by gmsh on its own instead."""
     from scipy.spatial import cKDTree
 
     from mpfem.mesh.core import TetMesh
@@ -591,13 +592,13 @@ def template_meshes(generated: GeneratedPacking, size: float) -> list:
         direction = p / np.where(rho > 0, rho, 1.0)[:, None]
         points = g.center + p * g.radius_at(direction)[:, None]
         points[on_surface] = verts[vertex]
-        mapped = TetMesh(points, unit.tets.copy())
-        if np.all(mapped.volumes() > 0):
-            m = mapped.checked(f"particle {idx}")
-            out.append(MeshedParticle(mesh=m, quality=quality_report(m), faces=int(len(faces)),
-                                      surface_volume=surface_volume(verts, faces)))
-        else:
+        try:
+            m = TetMesh(points, unit.tets.copy()).checked(f"particle {idx}")
+        except InputError:  # a mapped tet inverted or degenerate: gmsh on this granule alone
             out.append(mesh_surface(verts, faces, size, remesh=False, field=f"particle {idx}"))
+            continue
+        out.append(MeshedParticle(mesh=m, quality=quality_report(m), faces=int(len(faces)),
+                                  surface_volume=surface_volume(verts, faces)))
     return out
 
 
