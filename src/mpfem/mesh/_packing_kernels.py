@@ -1,5 +1,5 @@
 """numba kernels of the packing generator (``mpfem.mesh.packing``): the separating-plane overlaps
-of near granule pairs and their gradients, and the random sequential addition's overlap test.
+of near granule pairs and their gradients, and the tables of the support-vertex climb.
 
 They do the arithmetic of the NumPy expressions they replace in the same order (a three-term
 dot product x . y as ``np.einsum`` sums it, (x0 y0 + x2 y2) + x1 y1, see ``dot3``; the first
@@ -11,7 +11,7 @@ convex hull of its vertices (``support_tables``): a vertex of a convex polytope 
 raises v . u maximises it over the polytope, hence over all the granule's vertices (the maximum
 of a linear function over a set is its maximum over the set's hull). The climb starts at the
 maximiser for the centre direction of the cube-map cell that holds u (``CUBE_CELLS`` cells per
-cube-face edge), a vertex or two from the end, instead of testing all the vertices. Against
+cube-face edge), close to the end, instead of testing all the vertices. Against
 the brute force it can differ only where two vertices tie to round-off (the test checks the
 bits on a packing's pairs).
 """
@@ -26,7 +26,7 @@ import numpy as np
 #: Smallest centre distance (mm) used as a divisor (two centres on top of each other).
 TINY_DISTANCE = 1e-300
 #: Cube-map cells per cube-face edge of the climb's start table: 6 x 4 x 4 = 96 directions,
-#: about 20 degrees apart, a vertex or two from the maximiser on a 162-vertex granule.
+#: about 20 degrees apart (the 162-vertex granule's vertices are about 16 degrees apart).
 CUBE_CELLS = 4
 
 
