@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mpfem.errors import InputError
+from mpfem.mesh._packing_kernels import NO_TABLES, pair_overlaps, support_tables
 from mpfem.mesh.granule import Granule, random_granule
 
 #: Defaults: MCC granules of the thesis (radius about 0.4-0.45 mm).
@@ -91,6 +92,19 @@ DEFAULT_PERIODIC_DENSITY = 0.55
 IMAGE_SHIFTS = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)], dtype=np.float64)
 
 
+#: How ``mesh_packing`` meshes the granules: "template" maps a gmsh mesh of the unit icosphere
+#: onto each granule (``template_meshes``), "each" meshes every granule with gmsh.
+PACKING_MESHES = ("template", "each")
+DEFAULT_PACKING_MESH = "template"
+#: Template meshing: one unit-icosphere mesh per geometric bin of the relative element size
+#: (size / radius) of this ratio, so a granule's interior size is within sqrt(1.05) - 1 = 2.5 %
+#: of the one gmsh would be given on its own.
+TEMPLATE_SIZE_RATIO = 1.05
+#: A template node is one of the icosphere's vertices when it lies this close to it (gmsh keeps
+#: the input vertices of a surface it does not remesh, so their coordinates come back exactly).
+TEMPLATE_MATCH_TOLERANCE = 1e-12
+
+
 @dataclass
 class GeneratedPacking:
     """Granules and their surfaces in a box (mm). ``surfaces[i]`` = (vertices (n, 3), faces (k, 3))."""
@@ -139,26 +153,20 @@ def _candidate_pairs(c, bound, gap, cell=None):
     return i[near], j[near], shift[near]
 
 
-def _pair_overlaps(c, rel, bound, gap, with_gradient=False, cell=None):
+def _pair_overlaps(c, rel, bound, gap, with_gradient=False, cell=None, tables=NO_TABLES):
     """Overlap o_ij = h_i(u) + h_j(-u) + gap - d (mm) of the near pairs, u = (c_j + shift - c_i) / d
-    (``_candidate_pairs``; ``cell``: the periodic box's edges, mm, or None).
+    (``_candidate_pairs``; ``cell``: the periodic box's edges, mm, or None; ``tables``: the support
+    vertices' hull-climb tables, ``_packing_kernels.support_tables(rel)``, or every vertex tested).
 
     With ``with_gradient`` also returns do/dc_j (= -do/dc_i), (p, 3): with the maximising vertices
     v_i, v_j of the support functions, o = (v_i - v_j) . u + gap - d, so
     do/dc_j = (I - u u^T)(v_i - v_j) / d - u (a granule's own image, i = j: the two cancel).
     """
     i, j, shift = _candidate_pairs(c, bound, gap, cell)
-    d = c[j] + shift - c[i]
-    dist = np.maximum(np.linalg.norm(d, axis=1), 1e-300)
-    u = d / dist[:, None]
-    vi = rel[i, np.einsum("pvk,pk->pv", rel[i], u).argmax(axis=1)] if len(i) else np.empty((0, 3))
-    vj = rel[j, np.einsum("pvk,pk->pv", rel[j], -u).argmax(axis=1)] if len(i) else np.empty((0, 3))
-    w = vi - vj
-    o = np.einsum("pk,pk->p", w, u) + gap - dist
+    o, grad_j = pair_overlaps(np.ascontiguousarray(c, dtype=np.float64), rel, i, j,
+                              np.ascontiguousarray(shift, dtype=np.float64), float(gap), bool(with_gradient), *tables)
     if not with_gradient:
         return i, j, o
-    wu = np.einsum("pk,pk->p", w, u)
-    grad_j = (w - wu[:, None] * u) / dist[:, None] - u
     return i, j, o, grad_j
 
 
@@ -216,7 +224,7 @@ def _lbfgs(fun, x, max_iter, memory=LBFGS_MEMORY):
 
 
 def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_iter, cylinder=False,
-           periodic=False):
+           periodic=False, tables=NO_TABLES):
     """Remove overlaps: minimise E = sum max(0, o_ij)^2 over the centres with the walls as bounds
     (``_lbfgs``, walls as penalties), aiming at a slightly larger gap so that the exact check below passes.
     ``cylinder``: the granules also stay inside the cylinder inscribed in the box along z (axis
@@ -243,7 +251,7 @@ def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_i
 
     def energy(x):
         cc = x.reshape(n, 3)
-        i, j, o, gj = _pair_overlaps(cc, rel, bound, aim, with_gradient=True, cell=cell)
+        i, j, o, gj = _pair_overlaps(cc, rel, bound, aim, with_gradient=True, cell=cell, tables=tables)
         pos = o > 0
         i, j, o, gj = i[pos], j[pos], o[pos], gj[pos]
         g = np.zeros((n, 3))
@@ -264,7 +272,7 @@ def _relax(c, rel, bound, lo_ext, hi_ext, box_min, box_max, gap, wall_gap, max_i
     c = _inside(np.clip(x.reshape(n, 3), lo, hi), axis_xy, reach, cylinder)
     if periodic:
         c = box_min + np.mod(c - box_min, cell)
-    _, _, o = _pair_overlaps(c, rel, bound, gap, cell=cell)
+    _, _, o = _pair_overlaps(c, rel, bound, gap, cell=cell)  # the check: every vertex tested
     return c, not np.any(o > 0)
 
 
@@ -414,12 +422,13 @@ def random_packing(n: int, *, radius: float = DEFAULT_RADIUS, radius_spread: flo
         start = target * scale
     box_min = np.zeros(3)
     c = _rsa(rng, start, bound, lo_ext, hi_ext, wall_gap, particle_gap, cylinder is not None, periodic)
+    tables = support_tables(rel)  # the support vertices by a climb over each granule's hull
 
     def relax(moved, trial):
         if periodic and np.any(trial < min_edge):
             return moved, False
         return _relax(moved, rel, bound, lo_ext, hi_ext, box_min, trial, particle_gap, wall_gap,
-                      MAX_RELAX_ITERATIONS, cylinder is not None, periodic)
+                      MAX_RELAX_ITERATIONS, cylinder is not None, periodic, tables)
 
     c, edges, jammed = _compress(c, start, target, box is not None, solid, target_density, max_aspect, relax)
     if periodic and box is None and jammed:
@@ -470,29 +479,28 @@ def _rsa(rng, edges, bound, lo_ext, hi_ext, wall_gap, gap, cylinder=False, perio
     so all are)."""
     order = np.argsort(-bound)
     c = np.zeros((len(bound), 3))
-    placed = []
-    for k in order:
+    placed_c, placed_bound = np.zeros((len(bound), 3)), np.zeros(len(bound))  # the first m placed, in order
+    for m, k in enumerate(order):
         if periodic:
             lo, hi = np.zeros(3), edges
         else:
             lo, hi = wall_gap + lo_ext[k], edges - wall_gap - hi_ext[k]
+        reach = bound[k] + placed_bound[:m] + gap
         for _ in range(RSA_ATTEMPTS):
             x = lo + rng.random(3) * (hi - lo)
             off_axis = math.hypot(x[0] - 0.5 * edges[0], x[1] - 0.5 * edges[1])
             if cylinder and off_axis > 0.5 * edges[0] - wall_gap - bound[k]:
                 continue
+            d = x - placed_c[:m]
             if periodic:
-                d = x - c[placed]
                 d -= edges * np.round(d / edges)
-                if np.all(np.linalg.norm(d, axis=1) >= bound[k] + bound[placed] + gap):
-                    break
-            elif all(np.linalg.norm(x - c[m]) >= bound[k] + bound[m] + gap for m in placed):
+            if np.all(np.linalg.norm(d, axis=1) >= reach):
                 break
         else:
             raise InputError("n", f"could not place {len(bound)} granules at the start density",
                              "this is a bug for densities below 0.3; report it")
-        c[k] = x
-        placed.append(k)
+        c[k] = placed_c[m] = x
+        placed_bound[m] = bound[k]
     return c
 
 
@@ -507,25 +515,91 @@ def overlaps(packing: GeneratedPacking) -> np.ndarray:
 
 
 def mesh_packing(generated: GeneratedPacking, size: float | None = None, *, workers: int | None = None,
-                 source: str = ""):
+                 source: str = "", mesh: str = DEFAULT_PACKING_MESH):
     """Tet-mesh every granule of ``generated`` (surface triangles kept, so non-overlap carries
-    over exactly) and return a ``Packing`` (see ``mpfem.mesh.packing_io``).
+    over exactly) and return a ``Packing`` (see ``mpfem.mesh.packing_io``) and the meshed particles.
 
     ``size`` (mm) caps the interior element size; default: the mean surface edge length.
+    ``mesh``: "template" (default) maps a few gmsh meshes of the unit icosphere onto the granules
+    (``template_meshes``: one gmsh call per size class instead of one per granule); "each"
+    meshes every granule with gmsh on its own (``workers`` processes).
     """
     from mpfem.mesh.meshing import mesh_surfaces
     from mpfem.mesh.packing_io import Packing, Particle
 
+    if mesh not in PACKING_MESHES:
+        raise InputError("mesh", f"unknown packing mesh {mesh!r}", f"use one of {', '.join(PACKING_MESHES)}")
     if size is None:
         v, f = generated.surfaces[0]
         e = v[f[:, [1, 2, 0]]] - v[f]
         size = float(np.linalg.norm(e, axis=2).mean())
-    meshed = mesh_surfaces(generated.surfaces, size, remesh=False, workers=workers)
+    if mesh == "template":
+        meshed = template_meshes(generated, size)
+    else:
+        meshed = mesh_surfaces(generated.surfaces, size, remesh=False, workers=workers)
     particles = [Particle.from_mesh(k, m.mesh, surface=generated.surfaces[k]) for k, m in enumerate(meshed)]
     if not source:
         source = "mpfem.mesh.packing.random_packing(" + ", ".join(f"{k}={v!r}" for k, v in generated.params.items()) + ")"
+        if mesh == "template":
+            source += "; meshed from unit-icosphere templates (mesh_packing(mesh='template'))"
     return (Packing(generated.box_min, generated.box_max, particles, None, source, generated.cylinder,
                     generated.periodic), meshed)
+
+
+def template_meshes(generated: GeneratedPacking, size: float) -> list:
+    """Every granule's tet mesh mapped from a gmsh mesh of the unit icosphere (``MeshedParticle``s).
+
+    Each granule's surface is the unit icosphere u mapped to c + u r(u) (``Granule.surface``),
+    the same triangles for all. The unit icosphere is meshed once per size class (the relative
+    size ``size`` / R of the granules of radius R in a geometric bin of ratio
+    ``TEMPLATE_SIZE_RATIO``, meshed at the bin's geometric mean), and a template node p goes to
+
+        x = c + p r(p / |p|)          (the star-shaped map of the unit ball onto the granule),
+
+    its surface nodes exactly to the granule's surface vertices (the triangles that were checked
+    for overlaps, node for node, as with ``mesh="each"``). The map is smooth away from the centre
+    and close to the scaling by R for a few per cent of roughness, so the elements keep most of
+    gmsh's quality (16 granules: mean radius ratio 0.825 against 0.835 meshed one by one; the worst
+    of 10,000 granules 0.26); a granule whose mapped mesh would have an inverted or degenerate
+    element is meshed by gmsh on its own instead."""
+    from scipy.spatial import cKDTree
+
+    from mpfem.mesh.core import TetMesh
+    from mpfem.mesh.granule import icosphere
+    from mpfem.mesh.meshing import MeshedParticle, mesh_surface, surface_volume
+    from mpfem.mesh.quality import quality_report
+
+    u, faces = icosphere(int(generated.params.get("subdivisions", DEFAULT_SUBDIVISIONS)))
+    if any(f.shape != faces.shape or not np.array_equal(f, faces) for _, f in generated.surfaces):
+        raise InputError("mesh", "template meshing needs the generator's icosphere surfaces",
+                         "mesh the packing with mesh='each'")
+    radii = np.array([g.radius for g in generated.granules])
+    classes = np.floor(np.log(size / radii) / np.log(TEMPLATE_SIZE_RATIO)).astype(np.int64)
+    templates = {}
+    for k in np.unique(classes):
+        rel_size = TEMPLATE_SIZE_RATIO ** (k + 0.5)
+        unit = mesh_surface(u, faces, rel_size, remesh=False, field="unit icosphere template").mesh
+        dist, vertex = cKDTree(u).query(unit.points)
+        on_surface = dist <= TEMPLATE_MATCH_TOLERANCE
+        if np.count_nonzero(on_surface) != len(u):
+            raise RuntimeError("the template mesh does not keep the icosphere's vertices")  # gmsh keeps them
+        templates[k] = (unit, on_surface, vertex[on_surface])
+    out = []
+    for idx, (g, (verts, _)) in enumerate(zip(generated.granules, generated.surfaces)):
+        unit, on_surface, vertex = templates[classes[idx]]
+        p = unit.points
+        rho = np.linalg.norm(p, axis=1)
+        direction = p / np.where(rho > 0, rho, 1.0)[:, None]
+        points = g.center + p * g.radius_at(direction)[:, None]
+        points[on_surface] = verts[vertex]
+        try:
+            m = TetMesh(points, unit.tets.copy()).checked(f"particle {idx}")
+        except InputError:  # a mapped tet inverted or degenerate: gmsh on this granule alone
+            out.append(mesh_surface(verts, faces, size, remesh=False, field=f"particle {idx}"))
+            continue
+        out.append(MeshedParticle(mesh=m, quality=quality_report(m), faces=int(len(faces)),
+                                  surface_volume=surface_volume(verts, faces)))
+    return out
 
 
 #: Volume fractions of --material-fraction must sum to 1 within this (round-off of decimals
