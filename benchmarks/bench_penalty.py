@@ -104,8 +104,10 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
             "wall_s": wall, "cpu_s": cpu, "elements": s["elements"],
             "max_penetration_mm": s.get("max_penetration"),
             "overlap_volume_fraction_max": s.get("overlap_volume_fraction_max"),
+            "wall_penetration_max_mm": s.get("wall_penetration_max"),
             "max_ke_ie_ratio": s.get("max_ke_ie_ratio"), "energy_balance_error": s.get("energy_balance_error"),
-            "increment_limited_by": s.get("increment_limited_by"), "sigma_a_MPa": curve,
+            "increment_limited_by": s.get("increment_limited_by"), "loading_time_rule": s.get("loading_time_rule"),
+            "sigma_a_MPa": curve,
             "spring_omega_dt": contact_mass.SPRING_OMEGA_DT if spec.contact_mass_scaling else None,
             "contact_added_mass_max": s.get("contact_added_mass_max"),
             "contact_added_mass_final": s.get("contact_added_mass_final"), "contact_added_mass_at": added_at}
@@ -238,7 +240,8 @@ def main() -> None:
         cpu = r.get("cpu_s", float("nan"))
         print(f"{r['run']:>10}: steps {r['steps']}, dt {r['dt']:.3g} s (target {r['target_dt']}), "
               f"wall {r['wall_s']:.1f} s (CPU {cpu:.1f} s), max penetration {r['max_penetration_mm']}, "
-              f"overlap fraction max {r['overlap_volume_fraction_max']}, KE/IE {r['max_ke_ie_ratio']}, "
+              f"overlap fraction max {r['overlap_volume_fraction_max']}, "
+              f"wall penetration max {r.get('wall_penetration_max_mm')}, KE/IE {r['max_ke_ie_ratio']}, "
               f"energy error {r['energy_balance_error']}, limited by {r['increment_limited_by']}")
         print(f"{'':>12}Sigma_a {r['sigma_a_MPa']}, max rel. error vs reference {r.get('max_rel_error_vs_reference')}")
         if r.get("contact_added_mass_max") is not None:
