@@ -61,18 +61,18 @@ def mean_boundary_strains(model, x):
 
 def test_continuum_limit_at_the_shipped_wall_penalty():
     """One elastic cube filling the cell, closed die to 1 % axial strain, with the shipped wall
-    penalty scale (2). Against the material's own mean Hencky strains (average-strain theorem:
+    penalty scale (2.5). Against the material's own mean Hencky strains (average-strain theorem:
     from the cube's boundary displacements, which include the penalty penetration) the
     Kirchhoff stresses are the continuum's, T_i = lambda tr(E) + 2 mu E_i, within 1 % (linear
     elasticity: the mean stress is C times the mean strain whatever the field; the rest is the
     0.5 % nonlinearity at 1 % strain). Against the wall strains, as the cell reports them, the
     walls' springs make this coarse cube (h = 1/3 mm, penetration g = p h / (1.5 f K) per wall)
-    10-20 % softer (measured 14.7 %; 25 % at scale 1: the compliance halves); test_compaction.py checks the wall-strain limit at f = 100,
+    10-20 % softer (measured 12.2 %; 14.7 % at scale 2, 25 % at scale 1: the compliance goes as 1 / f); test_compaction.py checks the wall-strain limit at f = 100,
     and docs/compaction.md 'Error bars on the main job' states the penalty error on the default
     packing."""
     spec = CompactionSpec(path="closed-die", to_strain=0.01, **MCC, hardening=NEVER_YIELDS, friction=0.0,
                           duration=2e-5, mass_scaling=None, history_every=20)
-    assert spec.wall_penalty_scale == COMPACTION_WALL_PENALTY_SCALE == 2.0
+    assert spec.wall_penalty_scale == COMPACTION_WALL_PENALTY_SCALE == 2.5
     result = CompactionTest(spec, packing=cube_cell()).run()
     lam, mu = lame(MCC["E"], MCC["nu"])
     E = mean_boundary_strains(result.result.model, result.result.state.x)

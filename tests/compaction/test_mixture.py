@@ -38,8 +38,12 @@ SAME_PHYSICS_RTOL = 1e-12
 #: the merged defaults, the final Sigma_a of this 2x2x1 run: 2.040681117915806, density unchanged).
 #: The nodal master stiffness as the default (contact.penalty.DEFAULT_MASTER_STIFFNESS, h-nodal)
 #: leaves both to the bit: no particle pair closes in this run (measured: coordination 0,
-#: contact penetration 0; the four granules touch only the walls).
-SINGLE_MATERIAL_SIGMA_A = 2.040681117915806
+#: contact penetration 0; the four granules touch only the walls). The issue-15 defaults
+#: (selective mass scaling on, contact scale 1.25, walls 2.5; h-pref) move it to
+#: 2.2045899440665164, density unchanged (measured on this run: walls 2.5 alone 2.0702 (+1.4 %),
+#: selective alone 2.2190 (+8.7 %), 600 steps at the 2e-7 s target instead of 1 240; a small,
+#: fast cluster, ALLKE/ALLIE 7-10 % with or without, so the walls' heavier nodes show).
+SINGLE_MATERIAL_SIGMA_A = 2.2045899440665164
 SINGLE_MATERIAL_DENSITY = 0.5170159194434132
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -42,8 +43,9 @@ def _add_common(p) -> None:
     p.add_argument("--friction", type=float, help="inter-particle friction coefficient (0.2)")
     p.add_argument("--element", help="tet4-anp (default) or tet4")
     p.add_argument("--threads", type=int, help="numba threads")
-    p.add_argument("--contact-mass-scaling", action="store_true", default=None,
-                   help="add mass to the nodes in contact so that the penalty springs keep the target increment")
+    p.add_argument("--contact-mass-scaling", action=argparse.BooleanOptionalAction, default=None,
+                   help="add mass to the nodes in contact so that the penalty springs keep the target increment "
+                        "(default: on for the walls and die cells, off for the periodic cell)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 

@@ -51,28 +51,32 @@ THESIS_PARTICLE_HARDENING = ((0.0, 18.4156), (0.0292388, 21.1997), (0.116955, 22
 #: Default quasi-static control: mass scaling to this increment (s), with the loading time per
 #: unit of |ln(V/V0)| DEFAULT_TIME_PER_VOLUME_STRAIN (compaction.programme). Chosen on the
 #: default packing so that ALLKE/ALLIE stays below 5 % (see docs/compaction.md for the study).
+#: Revisited once contact no longer cut the increment (issue 15, selective scaling, f = 1.25):
+#: against the same springs at 5e-8 s (18 862 steps) Sigma_a at rho 0.6 / 0.7 / 0.8 / 0.85 is
+#: +3.5 / +1.3 / -0.1 / -0.8 % at 2e-7 s (4 716 steps), +1.3 / -0.8 / -1.6 / -2.6 % at 1.5e-7 s,
+#: -3.9 / -2.1 / -2.7 / -3.0 % at 1e-7 s: no target below 2e-7 s is within 2 % at every density,
+#: and above it the loading time grows with the target (390 wave transits of the mass-scaled
+#: cell, compaction.programme), so 4e-7 s costs the same steps (4 683) for the same curve (0.05 %).
 DEFAULT_TARGET_DT = 2.0e-7
 #: Penalty scale of particle contact in compaction (the walls': below). Contact areas are large and the
-#: pressures moderate (< 3 sigma_y), so scale 1 keeps penetrations below ~2 % of the local
-#: element size (p h / (3 K)) while the springs cut the stable increment only by ~2x instead of
-#: ~6x at the Hertz-accurate scale 10 (measured on the default packing).
-#: Kept at 1, with selective mass scaling off (COMPACTION_CONTACT_MASS_SCALING) and the 2e-7 s
-#: target, after issue 15's search for contact that does not cut the increment (mirror walls,
-#: ``python benchmarks/bench_penalty.py --runs geometric,selective_f10,selective_f10_dt1e-7,
-#: selective_f10_dt5e-8 --json``, docs/performance.md): stiffer springs with selective mass
-#: scaling run at the target but need heavy contact zones (the walls' springs held at
-#: omega dt 0.9, solver.contact_mass), and the heavy zones make the curve inertial. At f = 10
-#: the target 2e-7 s gives 4 716 steps with 11.9x the model's mass added and ALLKE/ALLIE 4.9 %
-#: (the 1 % criterion fails), Sigma_a 2.8 / 9.0 / 3.6 / 4.2 % above the same springs at 5e-8 s
-#: (rho 0.6 / 0.7 / 0.8 / 0.85); at 1e-7 s 9 431 steps, ALLKE/ALLIE 1.6 %, 2.6 % above. The
-#: default (12 387 steps at 8.5e-8 s, penetration 11.6 um, overlap 0.43 %, ALLKE/ALLIE 0.76 %)
-#: is 2.2 / 4.6 / 7.8 / 9.8 % below the issue's reference (geometric f = 10, walls 20, target
-#: 5e-8 s, 132 811 steps; ``--runs reference_f10``); no setting measured met its 2 % check at all
-#: four densities in fewer steps (closest: selective f = 10 at 5e-8 s, 18 862 steps, 2.1 %).
-COMPACTION_PENALTY_SCALE = 1.0
-#: Contact-aware selective mass scaling (solver.contact_mass) in compaction: off by default (the
-#: measurements above); ``contact_mass_scaling = true`` runs the job at its target increment.
-COMPACTION_CONTACT_MASS_SCALING = False
+#: pressures moderate (< 3 sigma_y), so a scale near 1 keeps penetrations below ~2 % of the local
+#: element size (p h / (3 K)). With contact-aware selective mass scaling on (below) the springs
+#: no longer cut the increment, so the scale is the smallest of 1, 1.25, 1.5, 2 whose
+#: penetration, overlap and wall penetration are all at or below those of the earlier default
+#: (f = 1 without selective scaling, 12 303 steps at 8.5e-8 s: 11.58 um, 0.421 %, 5.15 um),
+#: measured on the default job (``python benchmarks/bench_penalty.py --runs selective_f1,
+#: selective_f1.25,selective_f1.5,selective_f2``, docs/performance.md "New compaction defaults"):
+#: f = 1 gives 10.88 um, 0.424 % (over), 5.15 um (over); f = 1.25 gives 9.55 um, 0.347 %,
+#: 4.20 um in 4 716 steps at the 2e-7 s target, 1.37x the model's mass added at the contacts,
+#: ALLKE/ALLIE 1.29 %. Against the issue's accuracy check (10 f, walls 20 f, target 5e-8 s,
+#: selective) Sigma_a is -0.7 / -0.5 / -4.0 / -7.0 % at rho 0.6 / 0.7 / 0.8 / 0.85: the 2 %
+#: check is not met (the penalty compliance; f = 1: +1.6 / -3.3 / -6.2 / -9.2 %).
+COMPACTION_PENALTY_SCALE = 1.25
+#: Contact-aware selective mass scaling (solver.contact_mass) in compaction, every cell (walls,
+#: die, periodic): on wherever the job is mass-scaled to a target increment (the default
+#: DEFAULT_TARGET_DT; off with ``mass_scaling`` none or a factor, CompactionSpec), so that contact
+#: never cuts the increment (the summary's ``increment_limited_by`` says "elements").
+COMPACTION_CONTACT_MASS_SCALING = True
 #: The cell's walls stand for the packing's mirror images (symmetry planes): their scale is the
 #: one that gives a node the spring of contact at COMPACTION_PENALTY_SCALE against its mirror
 #: image (mpfem.contact.walls.MIRROR_WALL_SCALE_FACTOR), so that one sphere in the walls and in
@@ -114,8 +118,9 @@ class CompactionSpec:
     #: particle contact's master side: "nodal" or "facet" (contact.penalty, docs/contact.md)
     master_stiffness: str = DEFAULT_MASTER_STIFFNESS
     #: mass added to the nodes in contact so that the springs keep the target increment
-    #: (solver.contact_mass; walls, die and periodic cells)
-    contact_mass_scaling: bool = COMPACTION_CONTACT_MASS_SCALING
+    #: (solver.contact_mass; walls, die and periodic cells); None: COMPACTION_CONTACT_MASS_SCALING
+    #: where ``mass_scaling`` has a target increment, else off (__post_init__)
+    contact_mass_scaling: bool | None = None
     element: str = "tet4-anp"
     mass_scaling: dict | None = field(default_factory=lambda: {"target_dt": DEFAULT_TARGET_DT})
     dt_safety: float = 0.9
@@ -144,6 +149,14 @@ class CompactionSpec:
             raise InputError("--to-stress", "the target axial stress must be positive (MPa)")
         if self.cell not in CELL_KINDS:
             raise InputError("cell.kind", f"unknown cell {self.cell!r}", f"use one of {CELL_KINDS}")
+        if self.contact_mass_scaling is None:
+            # selective scaling sizes the contact nodes for the mass-scaling target; without one
+            # (mass_scaling none or a factor) the user asked for the model's own inertia, and at
+            # stiff walls the added mass would be large (the elastic cube of
+            # tests/compaction/test_compaction.py, walls at scale 100, no mass scaling: T_a 21 %
+            # below the continuum's with it, within 1 % without)
+            self.contact_mass_scaling = (COMPACTION_CONTACT_MASS_SCALING
+                                         and bool((self.mass_scaling or {}).get("target_dt")))
         if self.steps is not None:
             if targets:
                 raise InputError("target", "a loading programme ([[step]]) carries its own targets",
@@ -249,15 +262,18 @@ class CompactionTest:
         target = (s.mass_scaling or {}).get("target_dt")
         transit = cell_transit_time(self.lengths0, edge, s.E, s.nu, s.density, target, s.dt_safety)
         by_transits = TRANSITS_PER_VOLUME_STRAIN * transit
+        # the transit counts the elements' mass scaling only, not the mass selective scaling adds
+        # at the contacts during the run (summary: contact_added_mass_max)
+        uncounted = "; the mass added at the contacts is not counted" if s.contact_mass_scaling else ""
         if by_transits > DEFAULT_TIME_PER_VOLUME_STRAIN:
             self.loading_time_rule = (f"{by_transits:.3g} s per unit strain: {TRANSITS_PER_VOLUME_STRAIN:g} wave "
-                                      f"transits of the mass-scaled cell ({transit:.3g} s each), longer than the "
-                                      f"default {DEFAULT_TIME_PER_VOLUME_STRAIN:g} s, so that ALLKE/ALLIE stays as "
-                                      "small as on the default packing")
+                                      f"transits of the mass-scaled cell ({transit:.3g} s each{uncounted}), longer "
+                                      f"than the default {DEFAULT_TIME_PER_VOLUME_STRAIN:g} s, so that ALLKE/ALLIE "
+                                      "stays as small as on the default packing")
             return by_transits
         self.loading_time_rule = (f"{DEFAULT_TIME_PER_VOLUME_STRAIN:g} s per unit strain (the default; "
                                   f"{TRANSITS_PER_VOLUME_STRAIN:g} wave transits of this cell, {transit:.3g} s "
-                                  "each, would be shorter)")
+                                  f"each{uncounted}, would be shorter)")
         return DEFAULT_TIME_PER_VOLUME_STRAIN
 
     # -- building -------------------------------------------------------------------------------
