@@ -27,9 +27,12 @@ Checks: the target relative density is reached (0.97, quick 0.55); energy balanc
 no inverted element (minimum quality > 0); the axial stress rises with density; lateral stress
 below axial; field files written; full mode also quasi-static (ALLKE/ALLIE < 5 % over the
 second half); full mode also the thesis curve (max misfit of the default law <= 5 %, the
-identification's acceptance). Measured with the re-identified default and the nodal master
-stiffness on two shared cores (load 4-6): quick 13 s (3 455 steps), full 190 s (15 345 steps)
-plus 75 s for the invented-law run; misfit against the thesis rms 0.51 %, max 0.90 %.
+identification's acceptance). Measured with the re-identified default, the nodal master
+stiffness and the issue-15 defaults (selective mass scaling on, contact scale 1.25, walls 2.5)
+on two shared cores (load 4-6): quick 12 s (1 451 steps), full 49 s (5 706 steps at the 2e-7 s
+target) plus 50 s for the invented-law run; misfit against the thesis rms 2.72 %, max 3.71 %
+(before those defaults rms 0.51 %, max 0.90 %, 15 345 steps): within the acceptance, so the
+table was kept, not re-identified.
 """
 
 from __future__ import annotations

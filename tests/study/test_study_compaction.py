@@ -129,7 +129,7 @@ def test_study_runs_each_distinct_setting_once_and_writes_the_plot(monkeypatch, 
     assert len(calls) == 7 and calls[0] == sc.default_setting()
     assert len(study["rows"]) == 10
     by = {(r["knob"], r["value"]): r for r in study["rows"]}
-    assert by[("penalty_scale", 1.0)]["max_rel_error"] == pytest.approx(1 - 1.01 / 1.03)
+    assert by[("penalty_scale", 1.25)]["max_rel_error"] == pytest.approx(1 - 1.0125 / 1.03)
     assert by[("mesh_size", sc.SHIPPED)]["max_rel_error"] == 0.0
     files = sc.write(study, sc.knob_levels(True), tmp_path)
     assert files["plot"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -39,7 +39,9 @@ THESIS_PARTICLE = {"E": 1300.0, "nu": 0.35, "density": 1.48e-9}
 #: then missed the curve by rms 2.97 %, max 4.26 %. The re-identification, warm-started from that
 #: table (``--config`` with it as [material] hardening): 8 runs, 714 s on 2 loaded cores, rms
 #: misfit 0.46 %, max 0.76 %, status converged (docs/fit.md); with the nodal master stiffness
-#: (the default since, contact.penalty) rms 0.51 %, max 0.90 % (ch6 full). Valid to eps_p ~ 0.49 (95 % of the
+#: (the default since, contact.penalty) rms 0.51 %, max 0.90 % (ch6 full); with the issue-15
+#: defaults (selective mass scaling, contact scale 1.25) rms 2.72 %, max 3.71 %, within the 5 %
+#: acceptance (compaction.hardening.ACCEPT_MAX_REL_ERROR), so kept. Valid to eps_p ~ 0.49 (95 % of the
 #: material reaches less by 0.969), constant beyond. The first three rows are weakly determined
 #: by that curve (in the re-identification's Jacobian, 5 % on sigma_0, sigma_1 or sigma_2 alone
 #: moved the rms misfit by 0.0-0.06 points, on sigma_3 or sigma_4 by 1.0), so its 18.4 MPa

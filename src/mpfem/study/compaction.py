@@ -54,7 +54,8 @@ FINE_MESH_SIZE = 0.10
 QUICK_FINE_MESH_SIZE = 0.12
 #: Levels that bracket the defaults by a factor 2 (mass scaling, loading time) or about 3 (penalty).
 TARGET_DT_LEVELS = (4.0e-7, 2.0e-7, 1.0e-7)
-PENALTY_LEVELS = (0.5, 1.0, 3.0)
+#: The middle penalty level is the shipped default (compaction.cell.COMPACTION_PENALTY_SCALE).
+PENALTY_LEVELS = (0.5, 1.25, 3.0)
 #: Relative density within which a run's last output counts as having reached a density.
 REACHED = 1.0e-6
 #: Points of each run's curve kept for the plot.
