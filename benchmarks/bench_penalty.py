@@ -8,11 +8,18 @@ springs than the mass-based run).
     python benchmarks/bench_penalty.py --assembled-check 415 --scale 10 --spring-omega-dt 1.8
 
 ``selective``: the geometric default springs with contact-aware selective mass scaling
-(``contact_mass_scaling``), at the target increment; the named runs (PATTERN) vary the contact
+(``contact_mass_scaling``, the compaction default since issue 15), at the target increment;
+``geometric`` the same springs without it (``contact_mass_scaling`` false: the springs cut the
+increment; at f = 1 the default before issue 15); the named runs (PATTERN) vary the contact
 scale and the target; the accuracy check of a run at scale f is ``reference_f{10 f}``, the
 geometric springs 10x stiffer at a 4x smaller target without selective mass scaling (the springs
 then cut its increment further). ``--save-reference F`` writes the
 reference's row to F (JSON) and ``--reference F`` reads it instead of running it again.
+
+The issue-15 choice of the defaults (docs/performance.md "New compaction defaults")::
+
+    python benchmarks/bench_penalty.py --runs selective_f1,selective_f1.25,selective_f1.5,selective_f2 --json
+    python benchmarks/bench_penalty.py --runs selective_f12.5_dt5e-8,selective_f1.25_dt5e-8,selective_f10_dt5e-8 --json
 
 Runs one after the other (each ~0.3-1.5 CPU min on one core; ``reference_f10`` ~8 CPU min,
 132 811 steps); prints one row per run and the largest relative difference of Sigma_a against

@@ -110,3 +110,28 @@ def test_restart_from_checkpoint_ends_with_the_same_history(small_packing, tmp_p
         assert sorted(f["snapshots"]) == sorted(g["snapshots"])
         for k in g["snapshots"]:
             assert np.array_equal(f["snapshots"][k]["x"][()], g["snapshots"][k]["x"][()]), k
+
+
+#: The earlier default job's contact figures (penalty scale 1, walls 2, selective mass scaling
+#: off; 12 303 steps at 8.5e-8 s, cut by the springs; main b9daa32, measured idle, 2026-12-15):
+#: max_penetration (mm), overlap_volume_fraction_max, wall_penetration_max (mm).
+EARLIER_DEFAULT_CONTACT = {"max_penetration": 11.578e-3, "overlap_volume_fraction_max": 0.4214e-2,
+                           "wall_penetration_max": 5.148e-3}
+
+
+@pytest.mark.slow
+def test_the_default_job_runs_at_its_target_increment_and_penetrates_no_deeper():
+    """Issue 15's claim of the shipped defaults (selective mass scaling on, contact scale 1.25,
+    walls 2.5): `mpfem compact`'s default job (27 granules to rho 0.85, ~20 CPU s) takes every
+    increment at the mass-scaling target (its own setting, not a figure of this code: contact never
+    cuts it, the summary says "elements"), and its penetration, overlap volume and wall
+    penetration stay at or below those of the earlier default, another run whose springs set
+    the increment (measured 9.55 um, 0.347 %, 4.20 um: 17-18 % below, so no tolerance)."""
+    from mpfem.compaction.cell import DEFAULT_TARGET_DT
+
+    s = CompactionTest(CompactionSpec()).run().summary
+    assert s["increment_limited_by"] == "elements"
+    assert s["dt_min"] == pytest.approx(DEFAULT_TARGET_DT, rel=1e-12)
+    assert s["steps"] * DEFAULT_TARGET_DT == pytest.approx(s["time"], rel=1e-3)
+    for key, earlier in EARLIER_DEFAULT_CONTACT.items():
+        assert s[key] <= earlier, key

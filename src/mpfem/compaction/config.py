@@ -66,7 +66,8 @@ COMMENTS = {
     "axial_axis": "0, 1 or 2 (x, y, z)", "element": '"tet4-anp" (averaged nodal pressure) or "tet4"',
     "dt_safety": "fraction of the stable increment", "bulk_viscosity": "[linear, quadratic]",
     "mass_scaling": '{ target_dt = s } or { factor = F } or "none"', "threads": "numba threads (absent: automatic)",
-    "contact_mass_scaling": "true: mass added to the nodes in contact, so the springs keep the target dt",
+    "contact_mass_scaling": "true: mass added to the nodes in contact, so the springs keep the target dt "
+                            "(absent: true where mass_scaling has a target_dt)",
     "dir": f"output folder, relative to this file (absent: --out, default ./{DEFAULT_OUT})",
     "history_every": "history output every N increments",
     "fields_every": "VTU field output every N increments (0: none)",
