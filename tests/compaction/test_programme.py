@@ -131,20 +131,28 @@ def test_load_unload_reload_on_a_small_granule_packing():
     unload, reload to 5 MPa in one run (~50 s on 2 cores). The unloading ends at zero axial
     stress within 2 % of the peak (the 1 % stop plus the filter's lag); the packing springs
     back (springback > 0) to a density between the initial and the peak one; the reload reaches
-    5 MPa (its last row within 10 %: the stress rings while the walls hold) and the energy
-    balance closes within 1 % over the three steps."""
+    5 MPa (its last row within 10 %: the stress rings while the walls hold; plus the rise of
+    the stress over the stop's filter lag, STRESS_FILTER_INCREMENTS increments, which the stop
+    cannot see) and the energy balance closes within 1 % over the three steps. The lag term came
+    with the issue-15 defaults: at the 2e-7 s target the 20 increments are 4 us instead of 1.6 us
+    (penalty-limited 8.2e-8 s before), and this stiff little packing reloads at ~0.09 MPa/us, so
+    the last row read 5.53 MPa (5.03 before; 4.76 with an 8-increment filter: the ringing)."""
+    from mpfem.compaction.programme import STRESS_FILTER_INCREMENTS
     from mpfem.mesh.packing import mesh_packing, random_packing
 
     packing, _ = mesh_packing(random_packing(4, seed=1, radius=0.3), size=0.25)
     steps = [{"path": "closed-die", "to_density": 0.62}, {"unload": True},
              {"path": "closed-die", "to_stress": 5.0}]
-    s = CompactionTest(CompactionSpec(steps=steps), packing=packing).run().summary
+    result = CompactionTest(CompactionSpec(steps=steps), packing=packing).run()
+    s = result.summary
+    sigma, t = np.asarray(result.macro["Sigma_a"]), np.asarray(result.result.history["time"])
+    lag = STRESS_FILTER_INCREMENTS * s["dt"] * (sigma[-1] - sigma[-2]) / (t[-1] - t[-2])  # MPa
     load, unload, reload = s["programme"]
     assert s["status"] == "completed"
     assert abs(unload["residual_stress"]) <= 2 * UNLOAD_END_FRACTION * unload["stress_start"]
     assert s["springback_strain"] > 0
     assert s["relative_density_initial"] < unload["relative_density_end"] < load["relative_density_end"]
-    assert reload["axial_stress_end"] == pytest.approx(5.0, rel=0.1)
+    assert abs(reload["axial_stress_end"] - 5.0) <= 0.1 * 5.0 + lag
     assert s["energy_balance_error"] < 0.01
 
 
