@@ -162,10 +162,12 @@ def test_a_loading_step_without_a_path_keeps_the_previous_one():
 @pytest.mark.parametrize("argv, mass_scaling, expected", [
     ([], {"target_dt": 2e-7}, True), (["--no-contact-mass-scaling"], {"target_dt": 2e-7}, False),
     (["--mass-scaling", "none"], None, False), (["--mass-scaling", "factor=4"], {"factor": 4.0}, False),
-    (["--mass-scaling", "none", "--contact-mass-scaling"], None, True), (["--cell", "periodic"], {"target_dt": 2e-7}, True)])
+    (["--mass-scaling", "none", "--contact-mass-scaling"], None, True), (["--cell", "periodic"], {"target_dt": 2e-7}, False),
+    (["--cell", "periodic", "--contact-mass-scaling"], {"target_dt": 2e-7}, True)])
 def test_contact_mass_scaling_is_on_where_the_job_is_mass_scaled_to_a_target(argv, mass_scaling, expected):
     """The issue-15 default (compaction.cell.COMPACTION_CONTACT_MASS_SCALING): selective mass
-    scaling on wherever mass scaling has a target increment, every cell; off with no mass
+    scaling on wherever mass scaling has a target increment on the walls and die cells, off on the
+    periodic cell (PERIODIC_CONTACT_MASS_SCALING); off with no mass
     scaling or a factor (the model's own inertia asked for); either way when given. A logic test
     of the rule (its physical companions: tests/solver/test_contact_mass.py and the default job's
     figures in docs/performance.md)."""

@@ -156,7 +156,11 @@ def test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe():
     [66, 264, 56], [71, 55, 318]], periodic [[339, 69, 71], [69, 306, 67], [71, 67, 325]] MPa;
     bulk 1322 / 1383 (4.6 %), mean diagonal 312 / 323 (3.6 %), mean off-diagonal 64.3 / 68.7
     (6.8 %); asymmetry 0.42 % / 0.20 %, relaxation 6.5e-7 / 9.3e-7 (before the fix the periodic
-    run blew up in the probe: docs/compaction.md). The frictionless sphere spins up in both cells
+    run blew up in the probe: docs/compaction.md). With the issue-15 defaults (contact scale
+    1.25, walls 2.5, selective mass scaling on the walls, off on the periodic cell): bulk 1388 /
+    1355 (2.4 %), mean diagonal 328 / 319 (2.9 %), mean off-diagonal 67.4 / 66.4 (1.4 %); with
+    selective scaling on the periodic cell too its bulk is 1234 (12.5 %, compaction.cell
+    PERIODIC_CONTACT_MASS_SCALING). The frictionless sphere spins up in both cells
     during the loading (a free rotation, driven by the faceted caps), so the state probed is one
     of many; the margin of the bulk claim is small (docs/compaction.md)."""
     _assert_probes_match(_sphere_probe("walls"), _sphere_probe("periodic"))

@@ -74,11 +74,17 @@ DEFAULT_TARGET_DT = 2.0e-7
 #: selective) Sigma_a is -0.7 / -0.5 / -4.0 / -7.0 % at rho 0.6 / 0.7 / 0.8 / 0.85: the 2 %
 #: check is not met (the penalty compliance; f = 1: +1.6 / -3.3 / -6.2 / -9.2 %).
 COMPACTION_PENALTY_SCALE = 1.25
-#: Contact-aware selective mass scaling (solver.contact_mass) in compaction, every cell (walls,
-#: die, periodic): on wherever the job is mass-scaled to a target increment (the default
-#: DEFAULT_TARGET_DT; off with ``mass_scaling`` none or a factor, CompactionSpec), so that contact
-#: never cuts the increment (the summary's ``increment_limited_by`` says "elements").
+#: Contact-aware selective mass scaling (solver.contact_mass) on the walls and die cells: on
+#: wherever the job is mass-scaled to a target increment (the default DEFAULT_TARGET_DT; off
+#: with ``mass_scaling`` none or a factor, CompactionSpec), so that contact never cuts the
+#: increment (the summary's ``increment_limited_by`` says "elements").
 COMPACTION_CONTACT_MASS_SCALING = True
+#: The periodic cell's default of the same option: off (explicit ``contact_mass_scaling = true``
+#: works there). With it on, the issue-14 probe match fails at the shipped defaults: one elastic
+#: sphere, sc, mesh 0.15, iso 8 %, probe 1e-3 (tests/compaction/test_moduli.py), the periodic
+#: cell's bulk response is 1234 MPa with selective scaling and 1355 without, the wall cell's
+#: 1388 either way (12.5 % against the 5 % claim; measured at contact scale 1.25), not explained.
+PERIODIC_CONTACT_MASS_SCALING = False
 #: The cell's walls stand for the packing's mirror images (symmetry planes): their scale is the
 #: one that gives a node the spring of contact at COMPACTION_PENALTY_SCALE against its mirror
 #: image (mpfem.contact.walls.MIRROR_WALL_SCALE_FACTOR), so that one sphere in the walls and in
@@ -121,7 +127,8 @@ class CompactionSpec:
     master_stiffness: str = DEFAULT_MASTER_STIFFNESS
     #: mass added to the nodes in contact so that the springs keep the target increment
     #: (solver.contact_mass; walls, die and periodic cells); None: COMPACTION_CONTACT_MASS_SCALING
-    #: where ``mass_scaling`` has a target increment, else off (__post_init__)
+    #: (PERIODIC_CONTACT_MASS_SCALING on the periodic cell) where ``mass_scaling`` has a target
+    #: increment, else off (__post_init__)
     contact_mass_scaling: bool | None = None
     element: str = "tet4-anp"
     mass_scaling: dict | None = field(default_factory=lambda: {"target_dt": DEFAULT_TARGET_DT})
@@ -157,8 +164,8 @@ class CompactionSpec:
             # stiff walls the added mass would be large (the elastic cube of
             # tests/compaction/test_compaction.py, walls at scale 100, no mass scaling: T_a 21 %
             # below the continuum's with it, within 1 % without)
-            self.contact_mass_scaling = (COMPACTION_CONTACT_MASS_SCALING
-                                         and bool((self.mass_scaling or {}).get("target_dt")))
+            on = PERIODIC_CONTACT_MASS_SCALING if self.cell == "periodic" else COMPACTION_CONTACT_MASS_SCALING
+            self.contact_mass_scaling = on and bool((self.mass_scaling or {}).get("target_dt"))
         if self.steps is not None:
             if targets:
                 raise InputError("target", "a loading programme ([[step]]) carries its own targets",
