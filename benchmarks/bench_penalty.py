@@ -8,11 +8,18 @@ springs than the mass-based run).
     python benchmarks/bench_penalty.py --assembled-check 415 --scale 10 --spring-omega-dt 1.8
 
 ``selective``: the geometric default springs with contact-aware selective mass scaling
-(``contact_mass_scaling``), at the target increment; the named runs (PATTERN) vary the contact
+(``contact_mass_scaling``, the compaction default since issue 15), at the target increment;
+``geometric`` the same springs without it (``contact_mass_scaling`` false: the springs cut the
+increment; at f = 1 the default before issue 15); the named runs (PATTERN) vary the contact
 scale and the target; the accuracy check of a run at scale f is ``reference_f{10 f}``, the
 geometric springs 10x stiffer at a 4x smaller target without selective mass scaling (the springs
 then cut its increment further). ``--save-reference F`` writes the
 reference's row to F (JSON) and ``--reference F`` reads it instead of running it again.
+
+The issue-15 choice of the defaults (docs/performance.md "New compaction defaults")::
+
+    python benchmarks/bench_penalty.py --runs selective_f1,selective_f1.25,selective_f1.5,selective_f2 --json
+    python benchmarks/bench_penalty.py --runs selective_f12.5_dt5e-8,selective_f1.25_dt5e-8,selective_f10_dt5e-8 --json
 
 Runs one after the other (each ~0.3-1.5 CPU min on one core; ``reference_f10`` ~8 CPU min,
 132 811 steps); prints one row per run and the largest relative difference of Sigma_a against
@@ -104,8 +111,10 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
             "wall_s": wall, "cpu_s": cpu, "elements": s["elements"],
             "max_penetration_mm": s.get("max_penetration"),
             "overlap_volume_fraction_max": s.get("overlap_volume_fraction_max"),
+            "wall_penetration_max_mm": s.get("wall_penetration_max"),
             "max_ke_ie_ratio": s.get("max_ke_ie_ratio"), "energy_balance_error": s.get("energy_balance_error"),
-            "increment_limited_by": s.get("increment_limited_by"), "sigma_a_MPa": curve,
+            "increment_limited_by": s.get("increment_limited_by"), "loading_time_rule": s.get("loading_time_rule"),
+            "sigma_a_MPa": curve,
             "spring_omega_dt": contact_mass.SPRING_OMEGA_DT if spec.contact_mass_scaling else None,
             "contact_added_mass_max": s.get("contact_added_mass_max"),
             "contact_added_mass_final": s.get("contact_added_mass_final"), "contact_added_mass_at": added_at}
@@ -238,7 +247,8 @@ def main() -> None:
         cpu = r.get("cpu_s", float("nan"))
         print(f"{r['run']:>10}: steps {r['steps']}, dt {r['dt']:.3g} s (target {r['target_dt']}), "
               f"wall {r['wall_s']:.1f} s (CPU {cpu:.1f} s), max penetration {r['max_penetration_mm']}, "
-              f"overlap fraction max {r['overlap_volume_fraction_max']}, KE/IE {r['max_ke_ie_ratio']}, "
+              f"overlap fraction max {r['overlap_volume_fraction_max']}, "
+              f"wall penetration max {r.get('wall_penetration_max_mm')}, KE/IE {r['max_ke_ie_ratio']}, "
               f"energy error {r['energy_balance_error']}, limited by {r['increment_limited_by']}")
         print(f"{'':>12}Sigma_a {r['sigma_a_MPa']}, max rel. error vs reference {r.get('max_rel_error_vs_reference')}")
         if r.get("contact_added_mass_max") is not None:
