@@ -128,7 +128,7 @@ GRANULAR = {"n": 8, "cylinder": (2.4, 2.0), "subdivisions": 1, "seed": 0}
 GRANULAR_STRAIN = 0.5
 GRANULAR_MU = 0.3
 #: the compact's axial balance F_T - F_B = friction on the die wall, up to inertia: the dynamic
-#: noise of the granular die (0.5 % of F_T measured at mu = 0) x 4
+#: noise of the granular die (0.5 % of F_T measured at mu = 0 before 2026-12-15; 0.01 % now) x 4
 BALANCE = 0.02
 
 
@@ -159,8 +159,13 @@ def test_cylinder_packing_is_inside_the_die_without_overlaps(granular_packing):
 def granular_runs(granular_packing):
     _, folder = granular_packing
     out = {}
+    # The balance is checked without contact mass scaling (on by default since 2026-12-15): the
+    # mass it adds to the contact nodes is inertia, and F_T - F_B - friction is the compact's
+    # momentum rate. Measured at mu = 0 on this 8-granule die: 0.00-0.01 % of F_T without it,
+    # 0.7 % (granules meshed each by gmsh) and 3.5 % (the template mesh) with it.
     for mu in (0.0, GRANULAR_MU):
-        spec = CompactionSpec(packing=str(folder), cell="die", wall_friction=mu, to_strain=GRANULAR_STRAIN)
+        spec = CompactionSpec(packing=str(folder), cell="die", wall_friction=mu, to_strain=GRANULAR_STRAIN,
+                              contact_mass_scaling=False)
         out[mu] = CompactionTest(spec).run()
     return out
 
