@@ -685,6 +685,26 @@ def spring_increment(k_row, dt_node, mass, margin_nodes, dt_safety):
     return best
 
 
+@nb.njit(cache=True, inline="always")
+def _edge(x, a, b):
+    """The edge vector x_b - x_a (mm), component by component."""
+    return x[b, 0] - x[a, 0], x[b, 1] - x[a, 1], x[b, 2] - x[a, 2]
+
+
+@nb.njit(cache=True, inline="always")
+def _triple_product(ax, ay, az, bx, by, bz, cx, cy, cz):
+    """a . (b x c) (mm^3) in the operation order of ``np.einsum("ij,ij->i", a, np.cross(b, c))``
+    as numpy runs it here: cross product components a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0,
+    then einsum's two-lane sum of a length-3 dot, (a_x c_0 + a_z c_2) + a_y c_1."""
+    return (ax * (by * cz - bz * cy) + az * (bx * cy - by * cx)) + ay * (bz * cx - bx * cz)
+
+
+@nb.njit(cache=True, inline="always")
+def _length2(dx, dy, dz):
+    """|d|^2 (mm^2) in einsum's two-lane order, (dx dx + dz dz) + dy dy."""
+    return (dx * dx + dz * dz) + dy * dy
+
+
 @nb.njit(cache=True, parallel=True)
 def tet_volumes6(tets, x, out):
     """out[e] = 6 v_e = d1 . (d2 x d3), d_i = x_i - x_0, of every tet, in the operation order of
@@ -695,20 +715,11 @@ def tet_volumes6(tets, x, out):
     fraction of its memory traffic (tests/contact/test_wall_near_nodes.py: equal to 1 ulp-level
     round-off wherever numpy sums in another order)."""
     for e in prange(tets.shape[0]):
-        n0 = tets[e, 0]
-        n1 = tets[e, 1]
-        n2 = tets[e, 2]
-        n3 = tets[e, 3]
-        ax = x[n1, 0] - x[n0, 0]
-        ay = x[n1, 1] - x[n0, 1]
-        az = x[n1, 2] - x[n0, 2]
-        bx = x[n2, 0] - x[n0, 0]
-        by = x[n2, 1] - x[n0, 1]
-        bz = x[n2, 2] - x[n0, 2]
-        cx = x[n3, 0] - x[n0, 0]
-        cy = x[n3, 1] - x[n0, 1]
-        cz = x[n3, 2] - x[n0, 2]
-        out[e] = (ax * (by * cz - bz * cy) + az * (bx * cy - by * cx)) + ay * (bz * cx - bx * cz)
+        n0, n1, n2, n3 = tets[e, 0], tets[e, 1], tets[e, 2], tets[e, 3]
+        ax, ay, az = _edge(x, n0, n1)
+        bx, by, bz = _edge(x, n0, n2)
+        cx, cy, cz = _edge(x, n0, n3)
+        out[e] = _triple_product(ax, ay, az, bx, by, bz, cx, cy, cz)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -721,36 +732,20 @@ def quality_parts(tets, x, c, scaled_volume, l_rms):
     numpy's mean does; no fused multiply-adds. The power L^3 stays with numpy (its SIMD power
     rounds differently from libm's)."""
     for e in prange(tets.shape[0]):
-        n0 = tets[e, 0]
-        n1 = tets[e, 1]
-        n2 = tets[e, 2]
-        n3 = tets[e, 3]
-        ax = x[n1, 0] - x[n0, 0]
-        ay = x[n1, 1] - x[n0, 1]
-        az = x[n1, 2] - x[n0, 2]
-        bx = x[n2, 0] - x[n0, 0]
-        by = x[n2, 1] - x[n0, 1]
-        bz = x[n2, 2] - x[n0, 2]
-        cx = x[n3, 0] - x[n0, 0]
-        cy = x[n3, 1] - x[n0, 1]
-        cz = x[n3, 2] - x[n0, 2]
-        dx = x[n2, 0] - x[n1, 0]
-        dy = x[n2, 1] - x[n1, 1]
-        dz = x[n2, 2] - x[n1, 2]
-        ex = x[n3, 0] - x[n1, 0]
-        ey = x[n3, 1] - x[n1, 1]
-        ez = x[n3, 2] - x[n1, 2]
-        fx = x[n3, 0] - x[n2, 0]
-        fy = x[n3, 1] - x[n2, 1]
-        fz = x[n3, 2] - x[n2, 2]
-        v6 = (ax * (by * cz - bz * cy) + az * (bx * cy - by * cx)) + ay * (bz * cx - bx * cz)
-        scaled_volume[e] = c * (v6 / 6.0)
-        s = (ax * ax + az * az) + ay * ay
-        s = s + ((bx * bx + bz * bz) + by * by)
-        s = s + ((cx * cx + cz * cz) + cy * cy)
-        s = s + ((dx * dx + dz * dz) + dy * dy)
-        s = s + ((ex * ex + ez * ez) + ey * ey)
-        s = s + ((fx * fx + fz * fz) + fy * fy)
+        n0, n1, n2, n3 = tets[e, 0], tets[e, 1], tets[e, 2], tets[e, 3]
+        ax, ay, az = _edge(x, n0, n1)
+        bx, by, bz = _edge(x, n0, n2)
+        cx, cy, cz = _edge(x, n0, n3)
+        dx, dy, dz = _edge(x, n1, n2)
+        ex, ey, ez = _edge(x, n1, n3)
+        fx, fy, fz = _edge(x, n2, n3)
+        scaled_volume[e] = c * (_triple_product(ax, ay, az, bx, by, bz, cx, cy, cz) / 6.0)
+        s = _length2(ax, ay, az)
+        s = s + _length2(bx, by, bz)
+        s = s + _length2(cx, cy, cz)
+        s = s + _length2(dx, dy, dz)
+        s = s + _length2(ex, ey, ez)
+        s = s + _length2(fx, fy, fz)
         l_rms[e] = math.sqrt(s / 6.0)
 
 
