@@ -751,8 +751,8 @@ def quality_parts(tets, x, c, scaled_volume, l_rms):
 
 @nb.njit(cache=True, parallel=True)
 def min_increment_blocks(elem_dt, block):
-    """``min_increment``'s three numbers, the blocks of ``block`` elements scanned in parallel
-    and their results combined in block order: the first invalid element is in the first block
+    """``min_increment``'s three numbers, ``min_increment`` run on the blocks of ``block``
+    elements in parallel and their results combined in block order: the first invalid element is in the first block
     that has one, and the strict ``<`` keeps the first element of the smallest increment, so the
     result is that of the serial scan on any thread count."""
     m = elem_dt.shape[0]
@@ -762,19 +762,12 @@ def min_increment_blocks(elem_dt, block):
     bad = np.full(n_blocks, -1, dtype=np.int64)
     for b in prange(n_blocks):
         lo = b * block
-        hi = min(lo + block, m)
-        low = math.inf
-        w = -1
-        for e in range(lo, hi):
-            d = elem_dt[e]
-            if not (d > 0.0) or not math.isfinite(d):
-                bad[b] = e
-                break
-            if d < low:
-                low = d
-                w = e
-        best[b] = low
-        where[b] = w
+        low, w, first_bad = min_increment(elem_dt[lo:min(lo + block, m)])
+        if first_bad >= 0:
+            bad[b] = lo + first_bad
+        else:
+            best[b] = low
+            where[b] = lo + w
     low = math.inf
     w = -1
     for b in range(n_blocks):
