@@ -177,20 +177,16 @@ def _threads_in_worker():
 
 
 def test_pool_workers_share_out_the_threads():
-    """Campaign and calibration workers (``limit_threads`` as the pool's initializer) split
-    NUMBA_NUM_THREADS between them: 2 workers of a 2-thread process run 1 thread each, 1 worker
-    keeps both (checked in a spawned worker, as the pools make them)."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
+    """Campaign and calibration workers (``worker_pool``: ``limit_threads`` as the pool's
+    initializer) split NUMBA_NUM_THREADS between them: 2 workers of a 2-thread process run 1
+    thread each, 1 worker keeps both (checked in a worker of the pool the two use)."""
     import numba
 
-    from mpfem.solver.threads import limit_threads, worker_threads
+    from mpfem.solver.threads import worker_pool, worker_threads
 
     total = numba.config.NUMBA_NUM_THREADS
     assert worker_threads(1) == total
     assert worker_threads(2) == max(1, total // 2)
     assert worker_threads(10 * total) == 1
-    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=limit_threads, initargs=(1,)) as pool:
-        assert pool.submit(_threads_in_worker).result() == 1
+    with worker_pool(2) as pool:
+        assert pool.submit(_threads_in_worker).result() == max(1, total // 2)

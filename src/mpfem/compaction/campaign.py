@@ -67,16 +67,9 @@ def _executor(workers: int, scheduler: str | None):
             raise InputError("--scheduler", "dask.distributed is not installed",
                              "pip install 'mpfem[campaign]'") from None
         return Client(scheduler)
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    from mpfem.solver.threads import worker_pool
 
-    # spawn, not fork: a child forked from a process that launched GNU OpenMP threads (mpfem's
-    # preferred numba threading layer, docs/troubleshooting.md) is killed at its first kernel
-    from mpfem.solver.threads import limit_threads, worker_threads
-
-    # each worker's share of the threads: two workers on two cores run one thread each
-    return ProcessPoolExecutor(max_workers=max(1, workers), mp_context=multiprocessing.get_context("spawn"),
-                               initializer=limit_threads, initargs=(worker_threads(workers),))
+    return worker_pool(workers)  # spawned, each worker with its share of the threads
 
 
 def run_campaign(args, spec_from_args) -> dict:

@@ -337,22 +337,15 @@ class CompactionForward:
         return out
 
     def _executor(self):
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
         if self._pool is None:
             from mpfem.mesh.packing_io import write_packing
 
             # workers read the packing from disk rather than receiving the meshes by pickle
             self._tmp = tempfile.TemporaryDirectory(prefix="mpfem-calibrate-")
             write_packing(self.packing, self._tmp.name, surfaces=False)
-            # spawn, not fork: this process may already run numba's OpenMP threads, and a forked
-            # child of an OpenMP process aborts
-            from mpfem.solver.threads import limit_threads, worker_threads
+            from mpfem.solver.threads import worker_pool
 
-            # each worker's share of the threads: two workers on two cores run one thread each
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=limit_threads, initargs=(worker_threads(self.workers),))
+            self._pool = worker_pool(self.workers)  # spawned, each worker with its share of the threads
         return self._pool, str(Path(self._tmp.name) / "packing.json")
 
     def close(self) -> None:

@@ -94,3 +94,17 @@ def limit_threads(threads: int) -> None:
 
     choose_threading_layer()
     numba.set_num_threads(max(1, min(int(threads), int(numba.config.NUMBA_NUM_THREADS))))
+
+
+def worker_pool(workers: int):
+    """A ``ProcessPoolExecutor`` of ``workers`` local processes for side-by-side runs (campaign,
+    calibration), each limited to its share of the threads (``worker_threads``,
+    ``limit_threads``). Spawned, not forked: a child forked from a process that launched GNU
+    OpenMP threads (mpfem's preferred numba threading layer, docs/troubleshooting.md) is killed
+    at its first kernel."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    workers = max(1, int(workers))
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=limit_threads, initargs=(worker_threads(workers),))
