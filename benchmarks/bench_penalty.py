@@ -35,7 +35,7 @@ import time
 
 import numpy as np
 
-from mpfem.compaction.cell import DEFAULT_TARGET_DT
+from mpfem.compaction.cell import COMPACTION_PENALTY_SCALE, DEFAULT_TARGET_DT
 from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR
 
 #: The reference run's target increment is this fraction of the default target...
@@ -46,6 +46,9 @@ REFERENCE_DT_FRACTION = 0.25
 REFERENCE_STIFFER = 10.0
 #: Relative densities the curves are compared at.
 DENSITIES = (0.6, 0.7, 0.8, 0.85)
+#: The Sigma(f) = Sigma_inf - C / f extrapolation needs two scales for its two unknowns and
+#: one more to show the law holds (its residual).
+EXTRAPOLATION_MIN_SCALES = 3
 
 RUNS = {
     "geometric": {"stiffness": "geometric"},
@@ -62,8 +65,9 @@ RUNS = {
 #: ``geometric_fF`` (the same springs without it: they cut the increment), ``reference_fF`` (the
 #: geometric springs at scale F, target REFERENCE_DT_FRACTION of the default, no selective: the
 #: accuracy check of a run at scale F / REFERENCE_STIFFER); any of them with ``_dtT`` (a target
-#: increment T s instead). Walls follow the mirror rule (MIRROR_WALL_SCALE_FACTOR x F).
-PATTERN = re.compile(r"^(selective|geometric|reference)(?:_f([0-9.]+))?(?:_dt([0-9.eE+-]+))?$")
+#: increment T s instead) and ``_slowK`` (the loading time K times the default's, so a K times
+#: slower loading). Walls follow the mirror rule (MIRROR_WALL_SCALE_FACTOR x F).
+PATTERN = re.compile(r"^(selective|geometric|reference)(?:_f([0-9.]+))?(?:_dt([0-9.eE+-]+?))?(?:_slow([0-9.]+))?$")
 
 
 def options(name: str) -> dict:
@@ -73,7 +77,7 @@ def options(name: str) -> dict:
     match = PATTERN.match(name)
     if match is None:
         raise SystemExit(f"unknown run {name!r}: one of {sorted(RUNS)} or {PATTERN.pattern}")
-    kind, scale, dt = match.groups()
+    kind, scale, dt, slow = match.groups()
     opts = {"stiffness": "geometric", "contact_mass_scaling": kind == "selective"}
     if scale is not None:
         opts["scale"] = float(scale)
@@ -81,7 +85,66 @@ def options(name: str) -> dict:
         opts["target_dt"] = REFERENCE_DT_FRACTION * DEFAULT_TARGET_DT
     if dt is not None:
         opts["target_dt"] = float(dt)
+    if slow is not None:
+        opts["loading_time_factor"] = float(slow)
     return opts
+
+
+def _number(x: float) -> str:
+    """x as the run names spell it (5e-8, 12.5)."""
+    return f"{x:g}".replace("e-0", "e-").replace("e+0", "e+")
+
+
+def own_reference(name: str) -> str | None:
+    """The name of the accuracy check of selective run ``name`` (issue 15: a run with a
+    REFERENCE_DT_FRACTION smaller increment and REFERENCE_STIFFER times stiffer penalty, the same
+    loading, selective as well); None for a run of another kind."""
+    match = PATTERN.match(name)
+    if match is None or match.group(1) != "selective":
+        return None
+    opts = options(name)
+    scale = opts.get("scale", COMPACTION_PENALTY_SCALE)
+    dt = opts.get("target_dt", DEFAULT_TARGET_DT)
+    slow = f"_slow{_number(opts['loading_time_factor'])}" if "loading_time_factor" in opts else ""
+    return f"selective_f{_number(REFERENCE_STIFFER * scale)}_dt{_number(REFERENCE_DT_FRACTION * dt)}{slow}"
+
+
+def compliance_extrapolation(rows: list) -> list:
+    """The penalty law's compliance, independently of any one stiff run: for the selective rows
+    that share a target increment and loading (at least EXTRAPOLATION_MIN_SCALES scales f), a
+    least-squares fit Sigma_a(f) = Sigma_inf - C / f at each density (a penalty spring in series
+    with the compact: the stress lost to the springs' give falls as 1 / f), Sigma_inf the
+    curve of rigid contact at that increment; each row's difference to Sigma_inf and the fit's
+    largest residual."""
+    groups = {}
+    for r in rows:
+        if PATTERN.match(r["run"]) is None or not r["run"].startswith("selective"):
+            continue
+        opts = options(r["run"])
+        key = (opts.get("target_dt", DEFAULT_TARGET_DT), opts.get("loading_time_factor", 1.0))
+        groups.setdefault(key, []).append((opts.get("scale", COMPACTION_PENALTY_SCALE), r))
+    out = []
+    for (dt, slow), members in sorted(groups.items()):
+        if len({f for f, _ in members}) < EXTRAPOLATION_MIN_SCALES:
+            continue
+        fit = {"target_dt": dt, "loading_time_factor": slow, "scales": sorted(f for f, _ in members),
+               "sigma_inf_MPa": {}, "C_MPa": {}, "max_residual_rel": {}, "rows": {}}
+        for d in DENSITIES:
+            pts = [(f, r["sigma_a_MPa"][f"{d:g}"]) for f, r in members if f"{d:g}" in r["sigma_a_MPa"]]
+            if len(pts) < EXTRAPOLATION_MIN_SCALES:
+                continue
+            inv = np.array([1.0 / f for f, _ in pts])
+            sig = np.array([v for _, v in pts])
+            a = np.column_stack([np.ones_like(inv), -inv])
+            (s_inf, c), *_ = np.linalg.lstsq(a, sig, rcond=None)
+            fit["sigma_inf_MPa"][f"{d:g}"] = float(s_inf)
+            fit["C_MPa"][f"{d:g}"] = float(c)
+            fit["max_residual_rel"][f"{d:g}"] = float(np.max(np.abs(a @ (s_inf, c) - sig)) / s_inf)
+        for f, r in members:
+            fit["rows"][r["run"]] = {d: r["sigma_a_MPa"][d] / v - 1.0 for d, v in fit["sigma_inf_MPa"].items()
+                                     if d in r["sigma_a_MPa"]}
+        out.append(fit)
+    return out
 
 
 def run(name: str, to_density: float, threads: int | None) -> dict:
@@ -97,8 +160,12 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
         kw["wall_penalty_scale"] = MIRROR_WALL_SCALE_FACTOR * opts["scale"]
     kw["contact_mass_scaling"] = bool(opts.get("contact_mass_scaling"))
     spec = CompactionSpec(to_density=to_density, threads=threads, **kw)
+    if "loading_time_factor" in opts:  # the default loading time of this run, K times longer
+        spec = CompactionSpec(to_density=to_density, threads=threads,
+                              duration=opts["loading_time_factor"] * CompactionTest(spec).duration, **kw)
     t0, c0 = time.perf_counter(), time.process_time()
-    result = CompactionTest(spec).run()
+    test = CompactionTest(spec)
+    result = test.run()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     s, macro = result.summary, result.macro
     rho, sigma = np.asarray(macro["relative_density"]), np.asarray(macro["Sigma_a"])
@@ -108,6 +175,7 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
     added_at = None if added is None else {
         f"{d:g}": float(np.interp(d, rho[order], np.asarray(added)[order])) for d in DENSITIES if rho.max() >= d - 1e-3}
     return {"run": name, "steps": s["steps"], "dt": s["dt"], "target_dt": spec.mass_scaling["target_dt"],
+            "contact_penalty_scale": spec.contact_penalty_scale, "duration_s": test.duration,
             "wall_s": wall, "cpu_s": cpu, "elements": s["elements"],
             "max_penetration_mm": s.get("max_penetration"),
             "overlap_volume_fraction_max": s.get("overlap_volume_fraction_max"),
@@ -217,6 +285,12 @@ def main() -> None:
                     help="only the linear-stability check of the selective run at --scale after STEPS steps")
     ap.add_argument("--scale", type=float, default=10.0, help="contact scale of --assembled-check")
     ap.add_argument("--overhead-steps", type=int, help="only time the selective term's share over N steps")
+    ap.add_argument("--rows", help="comma-separated JSON files of rows saved by earlier runs (--json output "
+                    "or one row), compared as if run now")
+    ap.add_argument("--own", action="store_true", help="compare each selective run with its own accuracy "
+                    "check (own_reference: 10x its f, a 4x smaller target, the same loading) where that row is there")
+    ap.add_argument("--extrapolate", action="store_true", help="fit Sigma_a = Sigma_inf - C / f over the "
+                    "selective rows of each target and loading with three or more f, and compare each with Sigma_inf")
     args = ap.parse_args()
     if args.spring_omega_dt is not None:
         from mpfem.solver import contact_mass
@@ -228,7 +302,12 @@ def main() -> None:
     if args.overhead_steps:
         print(json.dumps(overhead(args.overhead_steps, args.threads)))
         return
-    rows = [run(n, args.to_density, args.threads) for n in args.runs.split(",")]
+    rows = [run(n, args.to_density, args.threads) for n in args.runs.split(",") if n]
+    for path in (args.rows or "").split(","):
+        if path:
+            with open(path) as f:
+                saved = json.load(f)
+            rows.extend(saved if isinstance(saved, list) else [saved])
     if args.reference:
         with open(args.reference) as f:
             rows.append(json.load(f))
@@ -242,6 +321,12 @@ def main() -> None:
             errs = [abs(r["sigma_a_MPa"][d] / ref["sigma_a_MPa"][d] - 1.0) for d in ref["sigma_a_MPa"]
                     if d in r["sigma_a_MPa"]]
             r["max_rel_error_vs_reference"] = max(errs) if errs else None
+        own = next((o for o in rows if o["run"] == own_reference(r["run"])), None) if args.own else None
+        if own is not None:
+            r["own_reference"] = own["run"]
+            r["rel_error_vs_own_reference"] = {d: r["sigma_a_MPa"][d] / v - 1.0 for d, v in own["sigma_a_MPa"].items()
+                                               if d in r["sigma_a_MPa"]}
+            r["max_rel_error_vs_own_reference"] = max(abs(e) for e in r["rel_error_vs_own_reference"].values())
         if args.json:
             continue
         cpu = r.get("cpu_s", float("nan"))
@@ -254,8 +339,20 @@ def main() -> None:
         if r.get("contact_added_mass_max") is not None:
             print(f"{'':>12}contact added mass (fraction of the model mass): max {r['contact_added_mass_max']:.4g}, "
                   f"final {r['contact_added_mass_final']:.4g}, at the densities {r.get('contact_added_mass_at')}")
+        if "own_reference" in r:
+            diff = " / ".join(f"{100 * e:+.2f}" for e in r["rel_error_vs_own_reference"].values())
+            print(f"{'':>12}against its own reference {r['own_reference']}: {diff} %, "
+                  f"max {100 * r['max_rel_error_vs_own_reference']:.2f} %")
+    fits = compliance_extrapolation(rows) if args.extrapolate else []
     if args.json:
-        print(json.dumps(rows, indent=1))
+        print(json.dumps({"rows": rows, "extrapolation": fits} if args.extrapolate else rows, indent=1))
+        return
+    for fit in fits:
+        print(f"Sigma(f) = Sigma_inf - C / f at target {fit['target_dt']:g} s, loading x{fit['loading_time_factor']:g}, "
+              f"f = {fit['scales']}: Sigma_inf {fit['sigma_inf_MPa']}, C {fit['C_MPa']}, "
+              f"largest residual (of Sigma_inf) {fit['max_residual_rel']}")
+        for name, diff in fit["rows"].items():
+            print(f"{'':>12}{name} against Sigma_inf: " + " / ".join(f"{100 * e:+.2f}" for e in diff.values()) + " %")
 
 
 if __name__ == "__main__":
