@@ -46,9 +46,10 @@ REFERENCE_DT_FRACTION = 0.25
 REFERENCE_STIFFER = 10.0
 #: Relative densities the curves are compared at.
 DENSITIES = (0.6, 0.7, 0.8, 0.85)
-#: The Sigma(f) = Sigma_inf - C / f extrapolation needs two scales for its two unknowns and
-#: one more to show the law holds (its residual).
-EXTRAPOLATION_MIN_SCALES = 3
+#: An extrapolation (Sigma(f) = Sigma_inf - C / f, Sigma(N) = Sigma_qs + B / N^2) needs two
+#: points (scales f, step counts N) for its two unknowns and one more to show the law holds
+#: (its residual).
+EXTRAPOLATION_MIN_POINTS = 3
 
 RUNS = {
     "geometric": {"stiffness": "geometric"},
@@ -109,9 +110,61 @@ def own_reference(name: str) -> str | None:
     return f"selective_f{_number(REFERENCE_STIFFER * scale)}_dt{_number(REFERENCE_DT_FRACTION * dt)}{slow}"
 
 
+def _fit(x: np.ndarray, y: np.ndarray) -> tuple:
+    """Least-squares y = a + b x: (a, b, largest residual over a)."""
+    design = np.column_stack([np.ones_like(x), x])
+    (a, b), *_ = np.linalg.lstsq(design, y, rcond=None)
+    return float(a), float(b), float(np.max(np.abs(design @ (a, b) - y)) / abs(a))
+
+
+def inertia_extrapolation(rows: list) -> list:
+    """The inertia of the mass-scaled run, independently of any reference: for the selective
+    rows at one scale f with at least EXTRAPOLATION_MIN_POINTS step counts N (a smaller target or a
+    longer loading), a least-squares fit Sigma_a(N) = Sigma_qs + B / N^2 at each density (the
+    inertial stress ~ m v / t over the loading: the mass-scaled m ~ dt^2 and v ~ 1 / T, so
+    ~ 1 / N^2 with N = T / dt), Sigma_qs the quasi-static curve at that f; each row's
+    difference to Sigma_qs and the fit's largest residual."""
+    groups = {}
+    for r in rows:
+        if PATTERN.match(r["run"]) is None or not r["run"].startswith("selective"):
+            continue
+        groups.setdefault(options(r["run"]).get("scale", COMPACTION_PENALTY_SCALE), []).append(r)
+    out = []
+    for scale, members in sorted(groups.items()):
+        if len({r["steps"] for r in members}) < EXTRAPOLATION_MIN_POINTS:
+            continue
+        fit = {"scale": scale, "steps": sorted(r["steps"] for r in members), "sigma_qs_MPa": {}, "B_MPa": {},
+               "max_residual_rel": {}, "rows": {}}
+        for d in (f"{d:g}" for d in DENSITIES):
+            pts = [(r["steps"], r["sigma_a_MPa"][d]) for r in members if d in r["sigma_a_MPa"]]
+            if len({n for n, _ in pts}) < EXTRAPOLATION_MIN_POINTS:
+                continue
+            a, b, res = _fit(np.array([float(n) ** -2 for n, _ in pts]), np.array([v for _, v in pts]))
+            fit["sigma_qs_MPa"][d], fit["B_MPa"][d], fit["max_residual_rel"][d] = a, b, res
+        for r in members:
+            fit["rows"][r["run"]] = {d: r["sigma_a_MPa"][d] / v - 1.0 for d, v in fit["sigma_qs_MPa"].items()}
+        out.append(fit)
+    return out
+
+
+def rigid_quasi_static(inertia_fits: list) -> dict | None:
+    """The curve of rigid contact without inertia, from no single run: the quasi-static curves
+    Sigma_qs(f) of inertia_extrapolation (three or more f) fitted by Sigma_qs(f) = Sigma_rq - C / f."""
+    if len(inertia_fits) < EXTRAPOLATION_MIN_POINTS:
+        return None
+    out = {"scales": [fit["scale"] for fit in inertia_fits], "sigma_rq_MPa": {}, "C_MPa": {}, "max_residual_rel": {}}
+    for d in (f"{d:g}" for d in DENSITIES):
+        pts = [(fit["scale"], fit["sigma_qs_MPa"][d]) for fit in inertia_fits if d in fit["sigma_qs_MPa"]]
+        if len(pts) < EXTRAPOLATION_MIN_POINTS:
+            continue
+        s_rq, slope, res = _fit(np.array([1.0 / f for f, _ in pts]), np.array([v for _, v in pts]))
+        out["sigma_rq_MPa"][d], out["C_MPa"][d], out["max_residual_rel"][d] = s_rq, -slope, res
+    return out
+
+
 def compliance_extrapolation(rows: list) -> list:
     """The penalty law's compliance, independently of any one stiff run: for the selective rows
-    that share a target increment and loading (at least EXTRAPOLATION_MIN_SCALES scales f), a
+    that share a target increment and loading (at least EXTRAPOLATION_MIN_POINTS scales f), a
     least-squares fit Sigma_a(f) = Sigma_inf - C / f at each density (a penalty spring in series
     with the compact: the stress lost to the springs' give falls as 1 / f), Sigma_inf the
     curve of rigid contact at that increment; each row's difference to Sigma_inf and the fit's
@@ -125,21 +178,16 @@ def compliance_extrapolation(rows: list) -> list:
         groups.setdefault(key, []).append((opts.get("scale", COMPACTION_PENALTY_SCALE), r))
     out = []
     for (dt, slow), members in sorted(groups.items()):
-        if len({f for f, _ in members}) < EXTRAPOLATION_MIN_SCALES:
+        if len({f for f, _ in members}) < EXTRAPOLATION_MIN_POINTS:
             continue
         fit = {"target_dt": dt, "loading_time_factor": slow, "scales": sorted(f for f, _ in members),
                "sigma_inf_MPa": {}, "C_MPa": {}, "max_residual_rel": {}, "rows": {}}
-        for d in DENSITIES:
-            pts = [(f, r["sigma_a_MPa"][f"{d:g}"]) for f, r in members if f"{d:g}" in r["sigma_a_MPa"]]
-            if len(pts) < EXTRAPOLATION_MIN_SCALES:
+        for d in (f"{d:g}" for d in DENSITIES):
+            pts = [(f, r["sigma_a_MPa"][d]) for f, r in members if d in r["sigma_a_MPa"]]
+            if len(pts) < EXTRAPOLATION_MIN_POINTS:
                 continue
-            inv = np.array([1.0 / f for f, _ in pts])
-            sig = np.array([v for _, v in pts])
-            a = np.column_stack([np.ones_like(inv), -inv])
-            (s_inf, c), *_ = np.linalg.lstsq(a, sig, rcond=None)
-            fit["sigma_inf_MPa"][f"{d:g}"] = float(s_inf)
-            fit["C_MPa"][f"{d:g}"] = float(c)
-            fit["max_residual_rel"][f"{d:g}"] = float(np.max(np.abs(a @ (s_inf, c) - sig)) / s_inf)
+            s_inf, slope, res = _fit(np.array([1.0 / f for f, _ in pts]), np.array([v for _, v in pts]))
+            fit["sigma_inf_MPa"][d], fit["C_MPa"][d], fit["max_residual_rel"][d] = s_inf, -slope, res
         for f, r in members:
             fit["rows"][r["run"]] = {d: r["sigma_a_MPa"][d] / v - 1.0 for d, v in fit["sigma_inf_MPa"].items()
                                      if d in r["sigma_a_MPa"]}
@@ -290,7 +338,8 @@ def main() -> None:
     ap.add_argument("--own", action="store_true", help="compare each selective run with its own accuracy "
                     "check (own_reference: 10x its f, a 4x smaller target, the same loading) where that row is there")
     ap.add_argument("--extrapolate", action="store_true", help="fit Sigma_a = Sigma_inf - C / f over the "
-                    "selective rows of each target and loading with three or more f, and compare each with Sigma_inf")
+                    "selective rows of each target and loading with three or more f, and Sigma_a = Sigma_qs + B / N^2 "
+                    "over those of each f with three or more step counts N; compare each row with both")
     args = ap.parse_args()
     if args.spring_omega_dt is not None:
         from mpfem.solver import contact_mass
@@ -344,11 +393,31 @@ def main() -> None:
             print(f"{'':>12}against its own reference {r['own_reference']}: {diff} %, "
                   f"max {100 * r['max_rel_error_vs_own_reference']:.2f} %")
     fits = compliance_extrapolation(rows) if args.extrapolate else []
+    slow = inertia_extrapolation(rows) if args.extrapolate else []
+    rigid = rigid_quasi_static(slow) if args.extrapolate else None
+    if rigid is not None:
+        for r in rows:
+            r["rel_error_vs_rigid_quasi_static"] = {d: r["sigma_a_MPa"][d] / v - 1.0
+                                                    for d, v in rigid["sigma_rq_MPa"].items() if d in r["sigma_a_MPa"]}
     if args.json:
-        print(json.dumps({"rows": rows, "extrapolation": fits} if args.extrapolate else rows, indent=1))
+        print(json.dumps({"rows": rows, "extrapolation": fits, "inertia_extrapolation": slow,
+                          "rigid_quasi_static": rigid} if args.extrapolate else rows, indent=1))
         return
+    for fit in slow:
+        print(f"Sigma(N) = Sigma_qs + B / N^2 at f = {fit['scale']:g}, N = {fit['steps']}: "
+              f"Sigma_qs {fit['sigma_qs_MPa']}, B {fit['B_MPa']}, "
+              f"largest residual (of Sigma_qs) {fit['max_residual_rel']}")
+        for name, diff in fit["rows"].items():
+            print(f"{'':>12}{name} against Sigma_qs: " + " / ".join(f"{100 * e:+.2f}" for e in diff.values()) + " %")
+    if rigid is not None:
+        print(f"Sigma_qs(f) = Sigma_rq - C / f over f = {rigid['scales']}: Sigma_rq {rigid['sigma_rq_MPa']}, "
+              f"C {rigid['C_MPa']}, largest residual (of Sigma_rq) {rigid['max_residual_rel']}")
+        for r in rows:
+            print(f"{'':>12}{r['run']} against Sigma_rq: "
+                  + " / ".join(f"{100 * e:+.2f}" for e in r["rel_error_vs_rigid_quasi_static"].values()) + " %")
     for fit in fits:
-        print(f"Sigma(f) = Sigma_inf - C / f at target {fit['target_dt']:g} s, loading x{fit['loading_time_factor']:g}, "
+        print(f"Sigma(f) = Sigma_inf - C / f at target {fit['target_dt']:g} s, "
+              f"loading x{fit['loading_time_factor']:g}, "
               f"f = {fit['scales']}: Sigma_inf {fit['sigma_inf_MPa']}, C {fit['C_MPa']}, "
               f"largest residual (of Sigma_inf) {fit['max_residual_rel']}")
         for name, diff in fit["rows"].items():
