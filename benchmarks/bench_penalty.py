@@ -21,6 +21,12 @@ The issue-15 choice of the defaults (docs/performance.md "New compaction default
     python benchmarks/bench_penalty.py --runs selective_f1,selective_f1.25,selective_f1.5,selective_f2 --json
     python benchmarks/bench_penalty.py --runs selective_f12.5_dt5e-8,selective_f1.25_dt5e-8,selective_f10_dt5e-8 --json
 
+The issue-15 accuracy check of each setting against its own reference, and the references
+extrapolated to no inertia and rigid contact (docs/performance.md "Accuracy check")::
+
+    python benchmarks/bench_penalty.py --runs selective_f2.5,selective_f25_dt5e-8,selective_f2.5_slow2 --json
+    python benchmarks/bench_penalty.py --runs "" --own --extrapolate --rows ROWS.json,MORE_ROWS.json
+
 Runs one after the other (each ~0.3-1.5 CPU min on one core; ``reference_f10`` ~8 CPU min,
 132 811 steps); prints one row per run and the largest relative difference of Sigma_a against
 the reference at rho 0.6, 0.7, 0.8 (and 0.85).
@@ -117,13 +123,19 @@ def _fit(x: np.ndarray, y: np.ndarray) -> tuple:
     return float(a), float(b), float(np.max(np.abs(design @ (a, b) - y)) / abs(a))
 
 
-def inertia_extrapolation(rows: list) -> list:
+#: Exponents p of the inertia extrapolation Sigma(N) = Sigma_qs + B / N^p: 2 for a stress like
+#: the kinetic energy (m v^2, m ~ dt^2 mass-scaled, v ~ 1 / T, so ~ (dt / T)^2 = 1 / N^2), 1 for
+#: one like the wave impedance or the bulk viscosity (rho c v and rho c L eps_dot, rho c ~ dt:
+#: ~ 1 / N). Both are fitted; over a factor 2 in N they differ by the spread of Sigma_qs.
+INERTIA_EXPONENTS = (1, 2)
+
+
+def inertia_extrapolation(rows: list, exponent: int = 2) -> list:
     """The inertia of the mass-scaled run, independently of any reference: for the selective
     rows at one scale f with at least EXTRAPOLATION_MIN_POINTS step counts N (a smaller target or a
-    longer loading), a least-squares fit Sigma_a(N) = Sigma_qs + B / N^2 at each density (the
-    inertial stress ~ m v / t over the loading: the mass-scaled m ~ dt^2 and v ~ 1 / T, so
-    ~ 1 / N^2 with N = T / dt), Sigma_qs the quasi-static curve at that f; each row's
-    difference to Sigma_qs and the fit's largest residual."""
+    longer loading: the same at the same N, measured), a least-squares fit Sigma_a(N) = Sigma_qs
+    + B / N^exponent at each density (INERTIA_EXPONENTS), Sigma_qs the quasi-static curve at
+    that f; each row's difference to Sigma_qs and the fit's largest residual."""
     groups = {}
     for r in rows:
         if PATTERN.match(r["run"]) is None or not r["run"].startswith("selective"):
@@ -133,13 +145,13 @@ def inertia_extrapolation(rows: list) -> list:
     for scale, members in sorted(groups.items()):
         if len({r["steps"] for r in members}) < EXTRAPOLATION_MIN_POINTS:
             continue
-        fit = {"scale": scale, "steps": sorted(r["steps"] for r in members), "sigma_qs_MPa": {}, "B_MPa": {},
-               "max_residual_rel": {}, "rows": {}}
+        fit = {"scale": scale, "exponent": exponent, "steps": sorted(r["steps"] for r in members),
+               "sigma_qs_MPa": {}, "B_MPa": {}, "max_residual_rel": {}, "rows": {}}
         for d in (f"{d:g}" for d in DENSITIES):
             pts = [(r["steps"], r["sigma_a_MPa"][d]) for r in members if d in r["sigma_a_MPa"]]
             if len({n for n, _ in pts}) < EXTRAPOLATION_MIN_POINTS:
                 continue
-            a, b, res = _fit(np.array([float(n) ** -2 for n, _ in pts]), np.array([v for _, v in pts]))
+            a, b, res = _fit(np.array([float(n) ** -exponent for n, _ in pts]), np.array([v for _, v in pts]))
             fit["sigma_qs_MPa"][d], fit["B_MPa"][d], fit["max_residual_rel"][d] = a, b, res
         for r in members:
             fit["rows"][r["run"]] = {d: r["sigma_a_MPa"][d] / v - 1.0 for d, v in fit["sigma_qs_MPa"].items()}
@@ -393,28 +405,33 @@ def main() -> None:
             print(f"{'':>12}against its own reference {r['own_reference']}: {diff} %, "
                   f"max {100 * r['max_rel_error_vs_own_reference']:.2f} %")
     fits = compliance_extrapolation(rows) if args.extrapolate else []
-    slow = inertia_extrapolation(rows) if args.extrapolate else []
-    rigid = rigid_quasi_static(slow) if args.extrapolate else None
-    if rigid is not None:
-        for r in rows:
-            r["rel_error_vs_rigid_quasi_static"] = {d: r["sigma_a_MPa"][d] / v - 1.0
-                                                    for d, v in rigid["sigma_rq_MPa"].items() if d in r["sigma_a_MPa"]}
+    slow = {p: inertia_extrapolation(rows, p) for p in INERTIA_EXPONENTS} if args.extrapolate else {}
+    rigid = {p: rigid_quasi_static(fits_p) for p, fits_p in slow.items()}
+    for p, rq in rigid.items():
+        for r in rows if rq is not None else ():
+            r[f"rel_error_vs_rigid_quasi_static_N{p}"] = {d: r["sigma_a_MPa"][d] / v - 1.0 for d, v in
+                                                          rq["sigma_rq_MPa"].items() if d in r["sigma_a_MPa"]}
     if args.json:
         print(json.dumps({"rows": rows, "extrapolation": fits, "inertia_extrapolation": slow,
                           "rigid_quasi_static": rigid} if args.extrapolate else rows, indent=1))
         return
-    for fit in slow:
-        print(f"Sigma(N) = Sigma_qs + B / N^2 at f = {fit['scale']:g}, N = {fit['steps']}: "
-              f"Sigma_qs {fit['sigma_qs_MPa']}, B {fit['B_MPa']}, "
-              f"largest residual (of Sigma_qs) {fit['max_residual_rel']}")
-        for name, diff in fit["rows"].items():
-            print(f"{'':>12}{name} against Sigma_qs: " + " / ".join(f"{100 * e:+.2f}" for e in diff.values()) + " %")
-    if rigid is not None:
-        print(f"Sigma_qs(f) = Sigma_rq - C / f over f = {rigid['scales']}: Sigma_rq {rigid['sigma_rq_MPa']}, "
-              f"C {rigid['C_MPa']}, largest residual (of Sigma_rq) {rigid['max_residual_rel']}")
+    for p, fits_p in slow.items():
+        for fit in fits_p:
+            print(f"Sigma(N) = Sigma_qs + B / N^{p} at f = {fit['scale']:g}, N = {fit['steps']}: "
+                  f"Sigma_qs {fit['sigma_qs_MPa']}, B {fit['B_MPa']}, "
+                  f"largest residual (of Sigma_qs) {fit['max_residual_rel']}")
+            for name, diff in fit["rows"].items():
+                print(f"{'':>12}{name} against Sigma_qs: "
+                      + " / ".join(f"{100 * e:+.2f}" for e in diff.values()) + " %")
+    for p, rq in rigid.items():
+        if rq is None:
+            continue
+        print(f"Sigma_qs(f) (B / N^{p}) = Sigma_rq - C / f over f = {rq['scales']}: "
+              f"Sigma_rq {rq['sigma_rq_MPa']}, C {rq['C_MPa']}, "
+              f"largest residual (of Sigma_rq) {rq['max_residual_rel']}")
         for r in rows:
             print(f"{'':>12}{r['run']} against Sigma_rq: "
-                  + " / ".join(f"{100 * e:+.2f}" for e in r["rel_error_vs_rigid_quasi_static"].values()) + " %")
+                  + " / ".join(f"{100 * e:+.2f}" for e in r[f"rel_error_vs_rigid_quasi_static_N{p}"].values()) + " %")
     for fit in fits:
         print(f"Sigma(f) = Sigma_inf - C / f at target {fit['target_dt']:g} s, "
               f"loading x{fit['loading_time_factor']:g}, "
