@@ -350,8 +350,9 @@ def main() -> None:
     ap.add_argument("--own", action="store_true", help="compare each selective run with its own accuracy "
                     "check (own_reference: 10x its f, a 4x smaller target, the same loading) where that row is there")
     ap.add_argument("--extrapolate", action="store_true", help="fit Sigma_a = Sigma_inf - C / f over the "
-                    "selective rows of each target and loading with three or more f, and Sigma_a = Sigma_qs + B / N^2 "
-                    "over those of each f with three or more step counts N; compare each row with both")
+                    "selective rows of each target and loading with three or more f; Sigma_a = Sigma_qs + B / N^p "
+                    "(p = 1, 2) over those of each f with three or more step counts N; Sigma_qs(f) = Sigma_rq - C / f; "
+                    "compare each row with them")
     args = ap.parse_args()
     if args.spring_omega_dt is not None:
         from mpfem.solver import contact_mass
