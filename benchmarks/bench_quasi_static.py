@@ -16,9 +16,13 @@ velocities) into
 It prints (JSON) the summary's ALLKE/ALLIE (max over the second half), the same maximum for the
 affine and fluctuation parts, their shares of the kinetic energy in the second half, the added
 mass, the steps and Sigma_a at rho 0.6 / 0.7 / 0.8 / 0.85. ``--time-factor F`` multiplies the
-default loading time (the quasi-static test: Sigma_a should not move when the loading is slower).
+default loading time (the quasi-static test: Sigma_a should not move when the loading is slower);
+``--count-contact-mass`` / ``--no-count-contact-mass`` take the loading-time rule with or
+without the expected contact mass in the transit (compaction.programme
+COUNT_CONTACT_MASS_IN_TRANSIT; default the shipped rule).
 
-    python benchmarks/bench_quasi_static.py [--packing DIR] [--time-factor 2] [--out FILE.json]
+    python benchmarks/bench_quasi_static.py [--packing DIR] [--time-factor 2] [--count-contact-mass]
+                                            [--out FILE.json]
 """
 
 from __future__ import annotations
@@ -76,14 +80,19 @@ class EnergySplit:
         })
 
 
-def run(packing: str | None, time_factor: float, threads: int | None) -> dict:
+def run(packing: str | None, time_factor: float, threads: int | None, count_contact_mass: bool | None = None) -> dict:
+    """``count_contact_mass``: the loading-time rule with (True) or without (False) the expected
+    contact mass in the transit; None: the shipped rule (COUNT_CONTACT_MASS_IN_TRANSIT)."""
+    import math
+
     from mpfem.compaction.cell import CompactionSpec, CompactionTest
 
     spec = CompactionSpec(packing=packing, to_density=0.85, threads=threads)
     probe = CompactionTest(spec)
-    if time_factor != 1.0:
+    rule = probe.time_per_volume_strain(count_contact_mass)
+    if time_factor != 1.0 or count_contact_mass is not None:
         spec = CompactionSpec(packing=packing, to_density=0.85, threads=threads,
-                              duration=time_factor * probe.duration)
+                              duration=time_factor * rule * math.log(0.85 / probe.rd0))
     split = EnergySplit()
     test = CompactionTest(spec, progress=split)
     build = test.simulation
@@ -107,7 +116,7 @@ def run(packing: str | None, time_factor: float, threads: int | None) -> dict:
     rho, sigma = res.macro["relative_density"], res.macro["Sigma_a"]
     return {
         "packing": packing or "default", "time_factor": time_factor, "elements": s["elements"],
-        "steps": s["steps"], "time": s["time"], "cpu_s": cpu, "loading_time_rule": s.get("loading_time_rule"),
+        "steps": s["steps"], "time": s["time"], "cpu_s": cpu, "loading_time_rule": probe.loading_time_rule,
         "added_mass_fraction": s["added_mass_fraction"], "contact_added_mass_max": s.get("contact_added_mass_max"),
         "max_ke_ie_ratio": s["max_ke_ie_ratio"],
         "max_ke_ie_half_step": float(np.max(part["ke"][ok] / ie[ok])),
@@ -129,9 +138,11 @@ def main() -> None:
     p.add_argument("--packing", help="packing folder (default: the embedded default packing)")
     p.add_argument("--time-factor", type=float, default=1.0, help="times the default loading time")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--count-contact-mass", action=argparse.BooleanOptionalAction, default=None,
+                   help="the loading-time rule with or without the expected contact mass (default: the shipped rule)")
     p.add_argument("--out", help="write the result (with the per-row energies) to this JSON file")
     a = p.parse_args()
-    out = run(a.packing, a.time_factor, a.threads)
+    out = run(a.packing, a.time_factor, a.threads, a.count_contact_mass)
     if a.out:
         with open(a.out, "w") as f:
             json.dump(out, f, indent=1)

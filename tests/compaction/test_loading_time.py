@@ -2,10 +2,17 @@
 
 import math
 
+import numpy as np
 import pytest
 
-from mpfem.compaction.cell import DEFAULT_TIME_PER_VOLUME_STRAIN, CompactionSpec, CompactionTest
-from mpfem.compaction.programme import TRANSITS_PER_VOLUME_STRAIN, cell_transit_time
+from mpfem.compaction.cell import DEFAULT_TARGET_DT, DEFAULT_TIME_PER_VOLUME_STRAIN, CompactionSpec, CompactionTest
+from mpfem.compaction.programme import (
+    CONTACT_MASS_PER_PENALTY_SCALE, COUNT_CONTACT_MASS_IN_TRANSIT, TRANSITS_PER_VOLUME_STRAIN, cell_transit_time)
+from mpfem.mesh.packing_io import Packing, Particle
+from mpfem.mesh.primitives import box
+
+#: The MCC granule of the continuum tests (tests/compaction/test_compaction.py): E MPa, nu, t/mm^3.
+MCC_E, MCC_NU, MCC_RHO = 1500.0, 0.35, 1.48e-9
 
 
 def test_transit_time_is_the_cell_over_the_wave_speed():
@@ -22,10 +29,66 @@ def test_transit_time_is_the_cell_over_the_wave_speed():
 
 
 def test_default_job_keeps_its_loading_time():
-    """The default packing: the transit rule is shorter, so the default 1.5e-3 s per unit strain
-    stands, and the summary's rule says so."""
+    """The default packing: the transit rule (the contact mass not counted) is shorter, so the
+    default 1.5e-3 s per unit strain stands, and the summary's rule says so."""
     test = CompactionTest(CompactionSpec(to_density=0.85))
-    assert test.time_per_volume_strain() == DEFAULT_TIME_PER_VOLUME_STRAIN
+    assert test.time_per_volume_strain(count_contact_mass=False) == DEFAULT_TIME_PER_VOLUME_STRAIN
     assert "the default" in test.loading_time_rule
-    assert test.duration == pytest.approx(DEFAULT_TIME_PER_VOLUME_STRAIN * math.log(0.85 / test.rd0), rel=1e-9)
+    assert test.duration == pytest.approx(test.time_per_volume_strain() * math.log(0.85 / test.rd0), rel=1e-9)
     assert TRANSITS_PER_VOLUME_STRAIN > 0
+
+
+def test_kinetic_energy_of_a_slow_closed_die_is_the_affine_column():
+    """The premise of the loading-time rule: in a quasi-static closed-die loading the kinetic
+    energy is that of the walls' affine motion, v(z) = v_top z / H, so ALLKE/ALLIE falls as the
+    square of transit / loading time. Reference (analytic): one elastic cube (n = 4 cubes a side,
+    Kuhn tets) filling the cell, E_a(t) = e S(t / T) (S the smooth step), v_top = H e S' / T with
+    H = H0 exp(-E_a); the lumped masses lie in n + 1 layers (a layer's nodes share z) whose
+    masses are the trapezoid rule's, so KE = M v_top^2 (1/3 + 1/(6 n^2)) / 2 ((1/6) M v^2 in the
+    continuum). Loaded over T = 50 unscaled transits, the solver's ALLKE is that within 0.62 %
+    from mid-loading to 90 % of T (the rest the wave the start of the loading leaves ringing; 4.8
+    % at 20 transits), so 2 %; ALLIE is the uniaxial-strain energy (lambda + 2 mu) E_a^2 / 2 per
+    volume within 0.6 % (the wall springs' penetration at f = 100 takes the rest), so 1.5 %."""
+    n, e, transits = 4, 0.01, 50.0
+    E, nu, rho = MCC_E, MCC_NU, MCC_RHO
+    packing = Packing(np.zeros(3), np.ones(3), [Particle.from_mesh(0, box([1.0] * 3, [n] * 3))])
+    T = transits * cell_transit_time((1.0, 1.0, 1.0), 1.0 / n, E, nu, rho, None)
+    spec = CompactionSpec(path="closed-die", to_strain=e, E=E, nu=nu, density=rho, hardening=((0.0, 1.0e6),),
+                          friction=0.0, duration=T, mass_scaling=None, history_every=20, wall_penalty_scale=100.0)
+    h = CompactionTest(spec, packing=packing).run().result.history
+    r = h["time"] / T
+    rows = (r >= 0.5) & (r <= 0.9)
+    r = r[rows]
+    S = r**3 * (10.0 - 15.0 * r + 6.0 * r * r)
+    dS = 30.0 * r * r * (1.0 - r) ** 2
+    v_top = np.exp(-e * S) * e * dS / T  # H0 = 1 mm
+    column = 0.5 * rho * 1.0 * v_top**2 * (1.0 / 3.0 + 1.0 / (6.0 * n * n))
+    np.testing.assert_allclose(h["energy"]["ALLKE"][rows], column, rtol=0.02)
+    p_wave = E * (1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu))
+    np.testing.assert_allclose(h["energy"]["ALLIE"][rows], 0.5 * p_wave * (e * S) ** 2, rtol=0.015)
+
+
+def test_regression_the_transit_can_count_the_contact_mass():
+    """With selective mass scaling the cell carries a times more mass than the mass-scaled model
+    during the run; counting it makes the transit sqrt(1 + a) longer (a wave speed goes as one
+    over the root of the density), a = CONTACT_MASS_PER_PENALTY_SCALE x f. Off (the shipped rule)
+    the default job keeps its 1.5e-3 s; on, its 390 transits take 2.30e-3 s per unit strain. A
+    regression pin of the rule and its switch (the same formula); the physics it rests on is the test above and
+    benchmarks/bench_quasi_static.py (docs/compaction.md "Loading time"); the 2.30e-3 s is a
+    regression pin of the default packing's transit (its median edge 0.161 mm)."""
+    test = CompactionTest(CompactionSpec(to_density=0.85))
+    off = test.time_per_volume_strain(count_contact_mass=False)
+    assert "not counted" in test.loading_time_rule
+    on = test.time_per_volume_strain(count_contact_mass=True)
+    assert "counting the" in test.loading_time_rule
+    a = CONTACT_MASS_PER_PENALTY_SCALE * test.spec.contact_penalty_scale
+    assert on == pytest.approx(2.2953633e-3, rel=1e-6)
+    # a cell whose transits are longer than the default either way: the ratio is the root
+    slow = CompactionTest(CompactionSpec(to_density=0.85, mass_scaling={"target_dt": 4.0 * DEFAULT_TARGET_DT}))
+    ratio = slow.time_per_volume_strain(count_contact_mass=True) / slow.time_per_volume_strain(count_contact_mass=False)
+    assert ratio == pytest.approx(math.sqrt(1.0 + a), rel=1e-12)
+    assert off == DEFAULT_TIME_PER_VOLUME_STRAIN < on
+    assert test.time_per_volume_strain() == (on if COUNT_CONTACT_MASS_IN_TRANSIT else off)
+    # without selective scaling there is no contact mass to count
+    plain = CompactionTest(CompactionSpec(to_density=0.85, contact_mass_scaling=False))
+    assert plain.time_per_volume_strain(count_contact_mass=True) == DEFAULT_TIME_PER_VOLUME_STRAIN

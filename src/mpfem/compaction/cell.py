@@ -261,31 +261,48 @@ class CompactionTest:
         return Programme(self.steps, self.rd0, self.spec.E, self.spec.axial_axis, plain=self.spec.steps is None,
                          time_per_volume_strain=self.time_per_volume_strain())
 
-    def time_per_volume_strain(self) -> float:
+    def time_per_volume_strain(self, count_contact_mass: bool | None = None) -> float:
         """Default loading time per unit strain (s): DEFAULT_TIME_PER_VOLUME_STRAIN, or
         TRANSITS_PER_VOLUME_STRAIN wave transits of the (mass-scaled) cell if longer (a larger
-        cell); ``loading_time_rule`` says which and why."""
-        from mpfem.compaction.programme import TRANSITS_PER_VOLUME_STRAIN, cell_transit_time
+        cell); with ``count_contact_mass`` (default COUNT_CONTACT_MASS_IN_TRANSIT) and selective
+        mass scaling on, the transit is sqrt(1 + a) times longer, a the mass the contacts are
+        expected to add (CONTACT_MASS_PER_PENALTY_SCALE times the contact penalty scale);
+        ``loading_time_rule`` says which and why."""
+        from mpfem.compaction.programme import (
+            CONTACT_MASS_PER_PENALTY_SCALE, COUNT_CONTACT_MASS_IN_TRANSIT, TRANSITS_PER_VOLUME_STRAIN,
+            cell_transit_time)
+        from mpfem.contact.penalty import DEFAULT_PENALTY_SCALE
 
         s = self.spec
+        if count_contact_mass is None:
+            count_contact_mass = COUNT_CONTACT_MASS_IN_TRANSIT
         edges = [np.linalg.norm(p.mesh.points[p.mesh.tets[:, 1]] - p.mesh.points[p.mesh.tets[:, 0]], axis=1)
                  for p in self.packing.particles]
         edge = float(np.median(np.concatenate(edges))) if edges else 0.0
         target = (s.mass_scaling or {}).get("target_dt")
         transit = cell_transit_time(self.lengths0, edge, s.E, s.nu, s.density, target, s.dt_safety)
+        # the elements' mass scaling is in the transit; the mass selective scaling adds at the
+        # contacts during the run (summary: contact_added_mass_max) only if counted
+        if not s.contact_mass_scaling:
+            mass = ""
+        elif count_contact_mass and s.stiffness == "geometric":
+            f = s.contact_penalty_scale if s.contact_penalty_scale is not None else DEFAULT_PENALTY_SCALE
+            added = CONTACT_MASS_PER_PENALTY_SCALE * f
+            transit *= math.sqrt(1.0 + added)
+            mass = (f"; counting the {added:.3g}x the model's mass the contacts are expected to add "
+                    f"(CONTACT_MASS_PER_PENALTY_SCALE {CONTACT_MASS_PER_PENALTY_SCALE:g} x contact scale {f:g})")
+        else:
+            mass = "; the mass added at the contacts is not counted"
         by_transits = TRANSITS_PER_VOLUME_STRAIN * transit
-        # the transit counts the elements' mass scaling only, not the mass selective scaling adds
-        # at the contacts during the run (summary: contact_added_mass_max)
-        uncounted = "; the mass added at the contacts is not counted" if s.contact_mass_scaling else ""
         if by_transits > DEFAULT_TIME_PER_VOLUME_STRAIN:
             self.loading_time_rule = (f"{by_transits:.3g} s per unit strain: {TRANSITS_PER_VOLUME_STRAIN:g} wave "
-                                      f"transits of the mass-scaled cell ({transit:.3g} s each{uncounted}), longer "
-                                      f"than the default {DEFAULT_TIME_PER_VOLUME_STRAIN:g} s, so that ALLKE/ALLIE "
-                                      "stays as small as on the default packing")
+                                      f"transits of the mass-scaled cell ({transit:.3g} s each{mass}), longer "
+                                      f"than the default {DEFAULT_TIME_PER_VOLUME_STRAIN:g} s, so that the kinetic "
+                                      "energy of the loading, ALLKE/ALLIE, stays as small as on the default packing")
             return by_transits
         self.loading_time_rule = (f"{DEFAULT_TIME_PER_VOLUME_STRAIN:g} s per unit strain (the default; "
                                   f"{TRANSITS_PER_VOLUME_STRAIN:g} wave transits of this cell, {transit:.3g} s "
-                                  f"each{uncounted}, would be shorter)")
+                                  f"each{mass}, are shorter)")
         return DEFAULT_TIME_PER_VOLUME_STRAIN
 
     # -- building -------------------------------------------------------------------------------

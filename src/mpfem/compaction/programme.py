@@ -50,6 +50,21 @@ DEFAULT_TIME_PER_VOLUME_STRAIN = 1.5e-3
 #: issue #15). 390 transits is the default packing's 1.5e-3 s (one transit 3.8e-6 s: cell
 #: 2.76 mm, median edge 0.16 mm at the 2e-7 s target), so the default job keeps its duration.
 TRANSITS_PER_VOLUME_STRAIN = 390.0
+#: Contact-aware selective mass scaling (solver.contact_mass) makes the cell heavier during the
+#: run by about this fraction of the mass-scaled model's mass per unit of the contact penalty
+#: scale f (the added mass sizes the nodes for their springs, k ~ f, and both it and the
+#: elements' scaled mass grow as the target increment squared): measured 1.37 at f = 1.25 on the
+#: default job (1.10 per unit), 11.9 at f = 10 (1.19), 1.12 at f = 1.25 on 1,000 particles
+#: (0.90). A wave crosses a cell of mass (1 + a) M in sqrt(1 + a) times the transit of M.
+CONTACT_MASS_PER_PENALTY_SCALE = 1.1
+#: Whether the transit of the loading-time rule counts that expected contact mass. Without it
+#: the kinetic energy of the loading, nearly all of it the walls' affine motion, (1/6) M v^2 for
+#: a uniform column (benchmarks/bench_quasi_static.py), is 1 + a times what the rule was set
+#: for, and the default job's Sigma_a lies 2.0 / 2.8 / 3.7 / 7.7 % (rho 0.85 / 0.8 / 0.7 / 0.6)
+#: above a run loaded twice as slowly (docs/compaction.md "Loading time"). Counting it
+#: lengthens every selectively scaled job by sqrt(1 + a) (1.54x at f = 1.25): off, so that the
+#: default job keeps its 4 716 steps; the choice is the lead's (issue 15).
+COUNT_CONTACT_MASS_IN_TRANSIT = False
 #: An unloading step ends when the axial (iso: mean) stress has fallen to this fraction of its
 #: value at the start of the step: zero up to the ~1 % stress noise of a quasi-static run.
 UNLOAD_END_FRACTION = 0.01
