@@ -58,12 +58,15 @@ TRANSITS_PER_VOLUME_STRAIN = 390.0
 #: (0.90). A wave crosses a cell of mass (1 + a) M in sqrt(1 + a) times the transit of M.
 CONTACT_MASS_PER_PENALTY_SCALE = 1.1
 #: Whether the transit of the loading-time rule counts that expected contact mass. Without it
-#: the kinetic energy of the loading, nearly all of it the walls' affine motion, (1/6) M v^2 for
-#: a uniform column (benchmarks/bench_quasi_static.py), is 1 + a times what the rule was set
-#: for, and the default job's Sigma_a lies 2.0 / 2.8 / 3.7 / 7.7 % (rho 0.85 / 0.8 / 0.7 / 0.6)
-#: above a run loaded twice as slowly (docs/compaction.md "Loading time"). Counting it
-#: lengthens every selectively scaled job by sqrt(1 + a) (1.54x at f = 1.25): off, so that the
-#: default job keeps its 4 716 steps; the choice is the lead's (issue 15).
+#: the kinetic energy of the loading, most of it the walls' affine motion ((1/6) M v^2 for a
+#: uniform column, M with the contact mass), is 1 + a times what the rule was set for. On the
+#: default job (benchmarks/bench_quasi_static.py, docs/compaction.md "Loading time") counting it
+#: takes 7 216 steps instead of 4 716 (1.53x), ALLKE/ALLIE (2nd half) 0.64 % instead of 1.29 %,
+#: and Sigma_a against a run loaded 4x as slowly +6.7 / +0.5 / -0.5 / -2.0 % at rho 0.6 / 0.7 /
+#: 0.8 / 0.85 instead of +9.4 / +3.8 / +1.8 / +0.3 % (at 0.8-0.85 the runs scatter by 1-2 %
+#: whatever the rate). Off, so that the default job keeps its steps and the identified hardening
+#: table its curve; the choice is the lead's (issue 15): True lengthens every selectively
+#: scaled job by sqrt(1 + a) where the transit term wins.
 COUNT_CONTACT_MASS_IN_TRANSIT = False
 #: An unloading step ends when the axial (iso: mean) stress has fallen to this fraction of its
 #: value at the start of the step: zero up to the ~1 % stress noise of a quasi-static run.
