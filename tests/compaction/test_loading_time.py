@@ -48,14 +48,16 @@ def test_kinetic_energy_of_a_slow_closed_die_is_the_affine_column():
     continuum). Loaded over T = 50 unscaled transits, the solver's ALLKE is that within 0.62 %
     from mid-loading to 90 % of T (the rest the wave the start of the loading leaves ringing; 4.8
     % at 20 transits), so 2 %; ALLIE is the uniaxial-strain energy (lambda + 2 mu) E_a^2 / 2 per
-    volume within 0.6 % (the wall springs' penetration at f = 100 takes the rest), so 1.5 %."""
+    volume within 0.6 % (the wall springs' penetration at f = 100 takes the rest), so 1.5 %; the
+    summary's max_affine_ke_ie_ratio is the column's ratio, its fluctuation part nearly zero."""
     n, e, transits = 4, 0.01, 50.0
     E, nu, rho = MCC_E, MCC_NU, MCC_RHO
     packing = Packing(np.zeros(3), np.ones(3), [Particle.from_mesh(0, box([1.0] * 3, [n] * 3))])
     T = transits * cell_transit_time((1.0, 1.0, 1.0), 1.0 / n, E, nu, rho, None)
     spec = CompactionSpec(path="closed-die", to_strain=e, E=E, nu=nu, density=rho, hardening=((0.0, 1.0e6),),
                           friction=0.0, duration=T, mass_scaling=None, history_every=20, wall_penalty_scale=100.0)
-    h = CompactionTest(spec, packing=packing).run().result.history
+    result = CompactionTest(spec, packing=packing).run()
+    h = result.result.history
     r = h["time"] / T
     rows = (r >= 0.5) & (r <= 0.9)
     r = r[rows]
@@ -65,7 +67,14 @@ def test_kinetic_energy_of_a_slow_closed_die_is_the_affine_column():
     column = 0.5 * rho * 1.0 * v_top**2 * (1.0 / 3.0 + 1.0 / (6.0 * n * n))
     np.testing.assert_allclose(h["energy"]["ALLKE"][rows], column, rtol=0.02)
     p_wave = E * (1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu))
-    np.testing.assert_allclose(h["energy"]["ALLIE"][rows], 0.5 * p_wave * (e * S) ** 2, rtol=0.015)
+    ie = 0.5 * p_wave * (e * S) ** 2
+    np.testing.assert_allclose(h["energy"]["ALLIE"][rows], ie, rtol=0.015)
+    # the summary's split (compaction.quasi_static): the affine part is the column's, largest at
+    # mid-loading ((S' / S)^2 falls after it), measured 0.59 % above it (2 %, as the KE); the
+    # fluctuation is the start's ringing, measured 2e-6 of it (1 %)
+    s = result.summary
+    assert s["max_affine_ke_ie_ratio"] == pytest.approx(float(np.max(column / ie)), rel=0.02)
+    assert s["max_fluctuation_ke_ie_ratio"] < 0.01 * s["max_affine_ke_ie_ratio"]
 
 
 def test_regression_the_transit_can_count_the_contact_mass():

@@ -444,6 +444,8 @@ class CompactionTest:
     def _progress(self, state, energies):
         if getattr(self, "recorder", None) is not None:
             self.recorder.record(state)  # per-particle history rows and snapshots (issue 17)
+        if getattr(self, "kinetic", None) is not None:
+            self.kinetic.record(state)  # the affine / fluctuation kinetic energies (compaction.quasi_static)
         if self.progress is not None:
             self.progress(self, state, energies)
 
@@ -456,6 +458,12 @@ class CompactionTest:
         sim = self.simulation()
         self.recorder = ParticleRecorder(self, sim.model, sim.terms)
         sim.observers.append(self.recorder)  # its rows travel in the checkpoint
+        self.kinetic = None
+        if self.spec.cell == "walls":  # the six walls lead the terms (simulation)
+            from mpfem.compaction.quasi_static import AffineKinetic
+
+            self.kinetic = AffineKinetic(sim.model, sim.terms[:6])
+            sim.observers.append(self.kinetic)
         if resume:
             sim.restore(self.out_dir)
         elif self.out_dir is not None:
@@ -536,6 +544,9 @@ class CompactionResult:
             "achieved_strain_ratio": _achieved_ratio(macro),
             "loading_time_rule": getattr(test, "loading_time_rule", None),
         })
+        kinetic = getattr(test, "kinetic", None)
+        summary.update(kinetic.summary(h) if kinetic is not None else
+                       {"max_affine_ke_ie_ratio": None, "max_fluctuation_ke_ie_ratio": None})
         summary.update(density_summary(macro, test, summary["warnings"]))
         summary.update(programme_summary(test, result.state.t, macro, summary))
         if test.die is not None:
