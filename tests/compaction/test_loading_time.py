@@ -1,6 +1,7 @@
 """The default loading time scales with the cell: wave transits of the mass-scaled cell."""
 
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -101,3 +102,24 @@ def test_regression_the_transit_can_count_the_contact_mass():
     # without selective scaling there is no contact mass to count
     plain = CompactionTest(CompactionSpec(to_density=0.85, contact_mass_scaling=False))
     assert plain.time_per_volume_strain(count_contact_mass=True) == DEFAULT_TIME_PER_VOLUME_STRAIN
+
+
+def test_the_kinetic_split_survives_a_resume(tmp_path):
+    """The split's rows travel in the checkpoint: a run resumed from its last checkpoint reports
+    the same max_affine_ke_ie_ratio and max_fluctuation_ke_ie_ratio, to the bit, as the
+    uninterrupted run (the elastic cube of the test above, loaded over 20 transits)."""
+    n = 3
+    packing = Packing(np.zeros(3), np.ones(3), [Particle.from_mesh(0, box([1.0] * 3, [n] * 3))])
+    T = 20.0 * cell_transit_time((1.0, 1.0, 1.0), 1.0 / n, MCC_E, MCC_NU, MCC_RHO, None)
+    spec = CompactionSpec(path="closed-die", to_strain=0.01, E=MCC_E, nu=MCC_NU, density=MCC_RHO,
+                          hardening=((0.0, 1.0e6),), friction=0.0, duration=T, mass_scaling=None, history_every=20,
+                          checkpoint_every=400, wall_penalty_scale=100.0)
+    first = CompactionTest(spec, out_dir=tmp_path / "a", packing=packing).run()
+    folder = tmp_path / "b"
+    folder.mkdir()
+    for name in ("checkpoint.h5", "compaction.json"):
+        shutil.copy(tmp_path / "a" / name, folder / name)
+    again = CompactionTest(spec, out_dir=folder, packing=packing).run(resume=True)
+    assert first.summary["steps"] > spec.checkpoint_every  # the checkpoint lies inside the run
+    for key in ("max_affine_ke_ie_ratio", "max_fluctuation_ke_ie_ratio"):
+        assert first.summary[key] is not None and again.summary[key] == first.summary[key], key
