@@ -13,6 +13,9 @@ velocities) into
 - ``on_added``: the part of the total carried by the mass that contact-aware selective mass
   scaling added (sum (m_a - m0_a) |v_a|^2 / 2).
 
+The affine field is ``mpfem.compaction.quasi_static.affine_velocity``, whose split every
+six-wall run's summary reports (``max_affine_ke_ie_ratio``, ``max_fluctuation_ke_ie_ratio``);
+this benchmark adds the analytic column, the share on the contact mass and the stresses.
 It prints (JSON) the summary's ALLKE/ALLIE (max over the second half), the same maximum for the
 affine and fluctuation parts, their shares of the kinetic energy in the second half, the added
 mass, the steps and Sigma_a at rho 0.6 / 0.7 / 0.8 / 0.85. ``--time-factor F`` multiplies the
@@ -35,13 +38,6 @@ import numpy as np
 
 #: Relative densities at which the axial stress is compared (the accuracy check's).
 DENSITIES = (0.6, 0.7, 0.8, 0.85)
-#: Central-difference half-width for the walls' velocities, as a fraction of the increment.
-WALL_VELOCITY_EPS = 1e-3
-
-
-def _wall_velocity(wall, t: float, dt: float) -> np.ndarray:
-    eps = WALL_VELOCITY_EPS * dt
-    return (wall.position(t + eps) - wall.position(t - eps)) / (2.0 * eps)
 
 
 class EnergySplit:
@@ -52,21 +48,14 @@ class EnergySplit:
         self.rows = []
 
     def __call__(self, test, state, energies) -> None:
+        from mpfem.compaction.quasi_static import affine_velocity
+
         sim = self.sim
         m = sim.model.masses.mass
         cms = next((t for t in sim.terms if t.name == "contact_mass"), None)
         m0 = cms.mass0 if cms is not None else m
-        t_half = max(state.t - 0.5 * state.dt, WALL_VELOCITY_EPS * state.dt)  # the velocities are at t - dt/2
-        v_aff = np.zeros_like(state.v)
-        v_top = 0.0
-        for i in range(3):
-            lo, hi = test._walls_on_axis(i)
-            plo, phi = lo.position(t_half)[i], hi.position(t_half)[i]
-            vlo, vhi = _wall_velocity(lo, t_half, state.dt)[i], _wall_velocity(hi, t_half, state.dt)[i]
-            s = (state.x[:, i] - plo) / (phi - plo)
-            v_aff[:, i] = vhi * s + vlo * (1.0 - s)
-            if i == test.spec.axial_axis:
-                v_top = vhi - vlo
+        v_aff, speed = affine_velocity(sim.terms[:6], state)
+        v_top = speed[test.spec.axial_axis]
         v2 = np.einsum("ij,ij->i", state.v, state.v)
         dv = state.v - v_aff
         d2 = np.einsum("ij,ij->i", dv, dv)

@@ -26,6 +26,29 @@ WALL_VELOCITY_EPS = 1e-3
 IE_FLOOR = 1e-12
 
 
+def affine_velocity(walls: list, state) -> tuple[np.ndarray, np.ndarray]:
+    """The walls' affine velocity field at the nodes (n, 3; mm/s) at t - dt/2, where the
+    half-step velocities live, and the closing speed vhi - vlo of each axis (3,; mm/s, from a
+    central difference of the walls' positions; zero at the first row, dt = 0). ``walls``: the
+    six walls, low then high on x, y, z."""
+    eps = WALL_VELOCITY_EPS * state.dt
+    t = max(state.t - 0.5 * state.dt, eps)
+    v_aff = np.zeros_like(state.v)
+    speed = np.zeros(3)
+    for i in range(3):
+        lo, hi = walls[2 * i], walls[2 * i + 1]
+        plo, phi = lo.position(t)[i], hi.position(t)[i]
+        if eps > 0:
+            vlo = (lo.position(t + eps)[i] - lo.position(t - eps)[i]) / (2.0 * eps)
+            vhi = (hi.position(t + eps)[i] - hi.position(t - eps)[i]) / (2.0 * eps)
+        else:  # the first row, at rest
+            vlo = vhi = 0.0
+        s = (state.x[:, i] - plo) / (phi - plo)
+        v_aff[:, i] = vhi * s + vlo * (1.0 - s)
+        speed[i] = vhi - vlo
+    return v_aff, speed
+
+
 class AffineKinetic:
     """Observer of a six-wall cell: per history output, the affine and fluctuation kinetic
     energies (mJ); its rows travel in the checkpoint."""
@@ -39,19 +62,7 @@ class AffineKinetic:
         self.rows: list[tuple[float, float]] = []
 
     def record(self, state) -> None:
-        eps = WALL_VELOCITY_EPS * state.dt
-        t = max(state.t - 0.5 * state.dt, eps)  # the velocities are at t - dt/2
-        v_aff = np.zeros_like(state.v)
-        for i in range(3):
-            lo, hi = self.walls[2 * i], self.walls[2 * i + 1]
-            plo, phi = lo.position(t)[i], hi.position(t)[i]
-            if eps > 0:
-                vlo = (lo.position(t + eps)[i] - lo.position(t - eps)[i]) / (2.0 * eps)
-                vhi = (hi.position(t + eps)[i] - hi.position(t - eps)[i]) / (2.0 * eps)
-            else:  # the first row, at rest
-                vlo = vhi = 0.0
-            s = (state.x[:, i] - plo) / (phi - plo)
-            v_aff[:, i] = vhi * s + vlo * (1.0 - s)
+        v_aff, _ = affine_velocity(self.walls, state)
         dv = state.v - v_aff
         self.rows.append((0.5 * float(self.mass @ np.einsum("ij,ij->i", v_aff, v_aff)),
                           0.5 * float(self.mass @ np.einsum("ij,ij->i", dv, dv))))
