@@ -21,9 +21,6 @@ import numpy as np
 
 #: Central-difference half-width of the walls' velocities, as a fraction of the increment.
 WALL_VELOCITY_EPS = 1e-3
-#: Rows where ALLIE is below this fraction of its largest value carry no ratio (the solver's
-#: ENERGY_FLOOR rule for max_ke_ie_ratio, relative to ALLIE alone).
-IE_FLOOR = 1e-12
 
 
 def affine_velocity(walls: list, state) -> tuple[np.ndarray, np.ndarray]:
@@ -77,12 +74,18 @@ class AffineKinetic:
         """``max_affine_ke_ie_ratio``, ``max_fluctuation_ke_ie_ratio``: the largest ratio of each
         part to ALLIE on the history rows of the second half (None without such rows, or when
         the rows do not match the history's, e.g. a run resumed from an older checkpoint)."""
+        from mpfem.solver.simulation import ENERGY_FLOOR
+
         none = {"max_affine_ke_ie_ratio": None, "max_fluctuation_ke_ie_ratio": None}
-        t, ie = history["time"], history["energy"]["ALLIE"]
+        E, t = history["energy"], history["time"]
         if len(self.rows) != t.size or t.size == 0:
             return none
-        rows = np.asarray(self.rows)
-        ok = (t >= 0.5 * t[-1]) & (ie > IE_FLOOR * max(float(np.max(ie)), IE_FLOOR))
+        rows, ie = np.asarray(self.rows), E["ALLIE"]
+        # the rows of the solver's max_ke_ie_ratio (Simulation._summary): second half, ALLIE above
+        # ENERGY_FLOOR of the run's energy scale
+        scale = max(float(np.max(ie)), float(np.max(E["ALLKE"])), float(np.max(np.abs(E["ALLWK"]))),
+                    abs(float(E["ETOTAL"][0])))
+        ok = (t >= 0.5 * t[-1]) & (ie > ENERGY_FLOOR * max(scale, ENERGY_FLOOR))
         if not np.any(ok):
             return none
         return {"max_affine_ke_ie_ratio": float(np.max(rows[ok, 0] / ie[ok])),
