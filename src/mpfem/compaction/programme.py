@@ -64,7 +64,11 @@ CONTACT_MASS_PER_PENALTY_SCALE = 1.1
 #: takes 7 216 steps instead of 4 716 (1.53x), ALLKE/ALLIE (2nd half) 0.64 % instead of 1.29 %,
 #: and Sigma_a against a run loaded 4x as slowly +6.7 / +0.5 / -0.5 / -2.0 % at rho 0.6 / 0.7 /
 #: 0.8 / 0.85 instead of +9.4 / +3.8 / +1.8 / +0.3 % (at 0.8-0.85 the runs scatter by 1-2 %
-#: whatever the rate). Off, so that the default job keeps its steps and the identified hardening
+#: whatever the rate). At the shipped rule 216 particles (390 transits, ALLKE/ALLIE 2.69 %, 2.47 %
+#: of it affine) are within 0.07 % of their 2x run at rho 0.8-0.85 and 1.5 % at 0.7: what
+#: grows with the cell is the affine part against a softer packing's ALLIE, not the dynamics
+#: (the summary's max_affine_ke_ie_ratio / max_fluctuation_ke_ie_ratio, compaction.quasi_static).
+#: Off, so that the default job keeps its steps and the identified hardening
 #: table its curve; the choice is the lead's (issue 15): True lengthens every selectively
 #: scaled job by sqrt(1 + a) where the transit term wins.
 COUNT_CONTACT_MASS_IN_TRANSIT = False
