@@ -50,6 +50,28 @@ DEFAULT_TIME_PER_VOLUME_STRAIN = 1.5e-3
 #: issue #15). 390 transits is the default packing's 1.5e-3 s (one transit 3.8e-6 s: cell
 #: 2.76 mm, median edge 0.16 mm at the 2e-7 s target), so the default job keeps its duration.
 TRANSITS_PER_VOLUME_STRAIN = 390.0
+#: Contact-aware selective mass scaling (solver.contact_mass) makes the cell heavier during the
+#: run by about this fraction of the mass-scaled model's mass per unit of the contact penalty
+#: scale f (the added mass sizes the nodes for their springs, k ~ f, and both it and the
+#: elements' scaled mass grow as the target increment squared): measured 1.37 at f = 1.25 on the
+#: default job (1.10 per unit), 11.9 at f = 10 (1.19), 1.12 at f = 1.25 on 1,000 particles
+#: (0.90). A wave crosses a cell of mass (1 + a) M in sqrt(1 + a) times the transit of M.
+CONTACT_MASS_PER_PENALTY_SCALE = 1.1
+#: Whether the transit of the loading-time rule counts that expected contact mass. Without it
+#: the kinetic energy of the loading, most of it the walls' affine motion ((1/6) M v^2 for a
+#: uniform column, M with the contact mass), is 1 + a times what the rule was set for. On the
+#: default job (benchmarks/bench_quasi_static.py, docs/compaction.md "Loading time") counting it
+#: takes 7 216 steps instead of 4 716 (1.53x), ALLKE/ALLIE (2nd half) 0.64 % instead of 1.29 %,
+#: and Sigma_a against a run loaded 4x as slowly +6.7 / +0.5 / -0.5 / -2.0 % at rho 0.6 / 0.7 /
+#: 0.8 / 0.85 instead of +9.4 / +3.8 / +1.8 / +0.3 % (at 0.8-0.85 the runs scatter by 1-2 %
+#: whatever the rate). At the shipped rule 216 particles (390 transits, ALLKE/ALLIE 2.69 %, 2.47 %
+#: of it affine) are within 0.07 % of their 2x run at rho 0.8-0.85 and 1.5 % at 0.7: what
+#: grows with the cell is the affine part against a softer packing's ALLIE, not the dynamics
+#: (the summary's max_affine_ke_ie_ratio / max_fluctuation_ke_ie_ratio, compaction.quasi_static).
+#: Off, so that the default job keeps its steps and the identified hardening
+#: table its curve; the choice is the lead's (issue 15): True lengthens every selectively
+#: scaled job by sqrt(1 + a) where the transit term wins.
+COUNT_CONTACT_MASS_IN_TRANSIT = False
 #: An unloading step ends when the axial (iso: mean) stress has fallen to this fraction of its
 #: value at the start of the step: zero up to the ~1 % stress noise of a quasi-static run.
 UNLOAD_END_FRACTION = 0.01
