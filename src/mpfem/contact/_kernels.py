@@ -72,6 +72,24 @@ k_t stays k.
 
 Stored energy (ALLCE) of an active pair: k_n g^2 / 2 + |f_t|^2 / (2 k).
 
+Slots that cannot act (``ParticleContact(narrow_phase="active")``): between two broad-phase
+builds a slot that was clear of its part by g_0 >= 0 at an earlier evaluation (at t_0) cannot
+touch it before its nodes have moved relative to each other by g_0. With u_i = x_i - x_ref_i the
+displacement of contact node i since the build, split per part P into the mean shift s_P and the
+largest deviation e_P = max |u_i - s_P| over P's contact nodes, the relative displacement of the
+slave node (part A) and any point of any candidate facet of part B (a convex combination of B's
+contact nodes) since t_0 is at most::
+
+    e_A(t) + e_A(t_0) + e_B(t) + e_B(t_0) + |r(t) - r(t_0)|,   r = s_A - s_B
+
+and the distance to the nearest candidate facet moves by no more (it is 1-Lipschitz in the
+relative positions). The slot is skipped while g_0 - e_A(t_0) - e_B(t_0) (``p_clear``) minus
+e_A(t) + e_B(t) + |r(t) - r(t_0)| (r(t_0) is ``p_rel``) stays above a round-off margin: it is
+still clear of B, so it has no force and no energy. Its nearest facet, weights and spring (the
+row sums of ``scatter``) stay those of its last evaluation; an acting slot is evaluated at every
+step. Taking out each part's mean shift matters: the parts of a compaction travel together much
+farther between builds than they move against each other.
+
 Determinism: the pair kernel is slave-parallel and writes only its own slots of the pair
 buffers (p_tri, p_w, p_f, ...); ``scatter`` adds the buffers to the nodal forces and sums the
 energies serially in slave then slot order, so a run gives the same bits on any number of
@@ -83,6 +101,7 @@ from __future__ import annotations
 import math
 
 import numba as nb
+import numpy as np
 from numba import prange
 
 
@@ -261,7 +280,8 @@ def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_t
 @nb.njit(cache=True, parallel=True)
 def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot_ptr, slot_cand_ptr, cand_tri,
                 k_tri, k_node, mu, tau_max, area, relief, relief_prev, hist, p_near, p_tri, p_w, p_f, p_fn, p_g,
-                p_k, p_e, p_d, p_dw, k_vertex):
+                p_k, p_e, p_d, p_dw, k_vertex, slave_part, slot_part, part_shift, part_spread, p_clear, p_rel, p_eval,
+                margin):
     """Penalty (+ Coulomb friction if mu > 0) forces of every pair slot into the slot buffers.
 
     Slave-parallel; slave i writes only its slots j in slot_ptr[i]..slot_ptr[i + 1]. hist (n, 4)
@@ -275,13 +295,38 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
     relief_prev -> relief at the current gap, mJ).
     tau_max <= 0: no shear-traction cap. k_vertex empty: the master's stiffness is its facet's
     k_tri[t]; else the closest point's interpolation of k_vertex (module docstring).
+
+    Active slots only (p_clear not empty; "Slots that cannot act" in the module docstring): a slot
+    whose clearance bound (p_clear, p_rel against the parts' motion part_shift, part_spread from
+    ``part_motion``; slave_part of each slave, slot_part of each slot) exceeds ``margin`` (mm) is
+    skipped: its outputs stay those of its last evaluation (p_dw 0) and p_eval[j] = 0; an evaluated
+    slot gets p_eval[j] = 1 and, if it does not act, its new bound. p_clear empty: every slot.
     """
     nodal = k_vertex.shape[0] > 0
+    skipping = p_clear.shape[0] > 0
     for i in prange(slaves.shape[0]):
         a = slaves[i]
+        sa = slave_part[i]
         for j in range(slot_ptr[i], slot_ptr[i + 1]):
+            if skipping:
+                sb = slot_part[j]
+                rx = part_shift[sa, 0] - part_shift[sb, 0] - p_rel[j, 0]
+                ry = part_shift[sa, 1] - part_shift[sb, 1] - p_rel[j, 1]
+                rz = part_shift[sa, 2] - part_shift[sb, 2] - p_rel[j, 2]
+                if p_clear[j] - part_spread[sa] - part_spread[sb] - math.sqrt(rx * rx + ry * ry + rz * rz) > margin:
+                    p_dw[j] = 0.0
+                    p_eval[j] = 0
+                    continue
+                p_eval[j] = 1
             t, wa, wb, wc, g, nx, ny, nz = _nearest(j, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri,
                                                     slot_cand_ptr, cand_tri)
+            if skipping:
+                p_clear[j] = -math.inf
+                if t >= 0 and g >= 0.0:  # clear of part sb: the bound of clearance g at the parts' motion now
+                    sb = slot_part[j]
+                    p_clear[j] = g - part_spread[sa] - part_spread[sb]
+                    for d in range(3):
+                        p_rel[j, d] = part_shift[sa, d] - part_shift[sb, d]
             p_g[j] = g
             p_dw[j] = 0.0
             p_near[j] = t
@@ -448,3 +493,36 @@ def max_displacement2(nodes, x, x_ref):
         if d2 > m:
             m = d2
     return m
+
+
+@nb.njit(cache=True)
+def part_motion(slaves, slave_part, x, x_ref, part_shift, part_spread):
+    """The motion of each part's contact nodes since the broad phase's build (x_ref, slave-indexed):
+    part_shift[P] (mm, 3) the mean displacement u_i = x_i - x_ref_i of part P's contact nodes,
+    part_spread[P] (mm) the largest |u_i - part_shift[P]| over them (zero for a part without any).
+    Serial, in slave order (the same bits on any thread count)."""
+    n_parts = part_shift.shape[0]
+    count = np.zeros(n_parts)
+    for p in range(n_parts):
+        part_spread[p] = 0.0
+        for d in range(3):
+            part_shift[p, d] = 0.0
+    for i in range(slaves.shape[0]):
+        p = slave_part[i]
+        a = slaves[i]
+        count[p] += 1.0
+        for d in range(3):
+            part_shift[p, d] += x[a, d] - x_ref[i, d]
+    for p in range(n_parts):
+        if count[p] > 0.0:
+            for d in range(3):
+                part_shift[p, d] /= count[p]
+    for i in range(slaves.shape[0]):
+        p = slave_part[i]
+        a = slaves[i]
+        ux = x[a, 0] - x_ref[i, 0] - part_shift[p, 0]
+        uy = x[a, 1] - x_ref[i, 1] - part_shift[p, 1]
+        uz = x[a, 2] - x_ref[i, 2] - part_shift[p, 2]
+        dev = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if dev > part_spread[p]:
+            part_spread[p] = dev

@@ -143,6 +143,17 @@ INITIAL_OVERLAP_PROBE_EDGES = 2.0
 #: With initial overlaps to push out, the skin grows to this multiple of the deepest one.
 INITIAL_OVERLAP_SKIN_MARGIN = 1.5
 
+#: How the narrow phase visits the pair slots between broad-phase builds: "all" every slot at
+#: every step (the rule before session 6), "active" only the slots that may touch their part
+#: now, by a bound on the parts' relative motion since each slot was last found clear
+#: (mpfem.contact._kernels, "Slots that cannot act"; docs/performance.md "Contact at scale").
+NARROW_PHASE_KINDS = ("all", "active")
+DEFAULT_NARROW_PHASE = "all"
+
+#: A slot is skipped while its clearance bound stays above this fraction of the skin: far above
+#: the round-off of the gaps (1e-16 of the coordinates), far below a node's travel per increment.
+CLEARANCE_MARGIN_SKINS = 1e-6
+
 #: Columns of the per-slot history: tangential force (0-2, N), initial-overlap flag (3), the
 #: gap of the previous step (4, mm).
 HISTORY_COLUMNS = 5
@@ -161,6 +172,8 @@ class ParticleContact(CheckpointedTerm):
     pairs: [(part_a, part_b), ...] part names that may touch; None for every pair of parts.
     master_stiffness: "nodal" (default, the master's stiffness continuous across its edges) or
                       "facet" (k_t of the closest facet, the rule before 2026-12-15; module docstring).
+    narrow_phase: "all" (default: every pair slot at every step) or "active" (only the slots that
+                  may touch between builds; ``NARROW_PHASE_KINDS``).
     """
 
     name = "contact"
@@ -171,7 +184,11 @@ class ParticleContact(CheckpointedTerm):
 
     def __init__(self, friction: float = 0.0, penalty_scale: float | None = None,
                  tau_max: float | None = None, skin: float | None = None, pairs=None,
-                 stiffness: str = "geometric", master_stiffness: str = DEFAULT_MASTER_STIFFNESS):
+                 stiffness: str = "geometric", master_stiffness: str = DEFAULT_MASTER_STIFFNESS,
+                 narrow_phase: str = DEFAULT_NARROW_PHASE):
+        if narrow_phase not in NARROW_PHASE_KINDS:
+            raise InputError("contact.narrow_phase", f"must be one of {NARROW_PHASE_KINDS}, got {narrow_phase!r}",
+                             '"all" (every pair slot at every step) or "active" (the slots that may touch)')
         if master_stiffness not in MASTER_STIFFNESS_KINDS:
             raise InputError("contact.master_stiffness", f"must be one of {MASTER_STIFFNESS_KINDS}, got "
                              f"{master_stiffness!r}", '"facet" (k of the closest facet) or "nodal" (continuous)')
@@ -198,6 +215,7 @@ class ParticleContact(CheckpointedTerm):
         self.penalty_scale = float(penalty_scale)
         self.stiffness = stiffness
         self.master_stiffness = master_stiffness
+        self.narrow_phase = narrow_phase
         #: mass-based springs spend the solver's dt_safety margin (penalty_increment)
         self.stiffness_margin = stiffness == "mass"
         self.tau_max = None if tau_max is None else float(tau_max)
@@ -272,6 +290,11 @@ class ParticleContact(CheckpointedTerm):
             self.k_vertex = np.ascontiguousarray(k_sum / np.maximum(facets_around, 1))
         self.row = np.zeros(s)
         self.row_used = np.zeros(s)
+        n_parts = int(self.slave_part.max()) + 1 if s else 0
+        self.part_shift = np.zeros((n_parts, 3))
+        self.part_spread = np.zeros(n_parts)
+        self.n_slot_visits = 0
+        self.n_slot_steps = 0
         self._resize_slots(0)
         self.hist = np.zeros((0, HISTORY_COLUMNS))
         # the slot layout (CSR slave -> other parts) the friction history ``hist`` is laid out in;
@@ -303,6 +326,10 @@ class ParticleContact(CheckpointedTerm):
         self.p_e = np.zeros(n)
         self.p_d = np.zeros(n)
         self.p_dw = np.zeros(n)
+        skipping = self.narrow_phase == "active"
+        self.p_clear = np.full(n if skipping else 0, -np.inf)  # every slot is evaluated after a build
+        self.p_rel = np.zeros((n if skipping else 0, 3))
+        self.p_eval = np.zeros(n if skipping else 0, dtype=np.int8)
 
     def _relayout(self) -> None:
         """After a broad-phase rebuild: size the slot buffers, carry the slot history over."""
@@ -354,10 +381,17 @@ class ParticleContact(CheckpointedTerm):
 
     def _pairs(self, state, relief: float, relief_prev: float) -> None:
         bp = self.search
+        if self.p_clear.size:
+            CK.part_motion(self.slaves, self.slave_part, state.x, bp.x_ref, self.part_shift, self.part_spread)
         CK.pair_forces(self.slaves, state.x, state.v, state.dt, self.tris, *self._topology, bp.slot_ptr,
                        bp.slot_cand_ptr, bp.cand_tri, self.k_tri, self.k_node, self.friction,
                        self.tau_max or 0.0, self.area, relief, relief_prev, self.hist, self.p_near, self.p_tri, self.p_w,
-                       self.p_f, self.p_fn, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, self.k_vertex)
+                       self.p_f, self.p_fn, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, self.k_vertex,
+                       self.slave_part, bp.slot_part, self.part_shift, self.part_spread, self.p_clear, self.p_rel,
+                       self.p_eval, CLEARANCE_MARGIN_SKINS * bp.skin)
+        n = bp.n_slots
+        self.n_slot_steps += n
+        self.n_slot_visits += int(np.count_nonzero(self.p_eval)) if self.p_clear.size else n
 
     def apply(self, model, state) -> None:
         if self.slaves.size == 0:
@@ -400,7 +434,8 @@ class ParticleContact(CheckpointedTerm):
     def summary(self) -> dict:
         return {"max_penetration": self._pen_max, "max_penetration_fraction": self._frac_max,
                 "broad_phase_builds": self.search.n_builds, "skin": self.skin_used,
-                "increment_refreshes": self.n_refreshes}
+                "increment_refreshes": self.n_refreshes,
+                "narrow_phase_visits": self.n_slot_visits / self.n_slot_steps if self.n_slot_steps else 1.0}
 
     # -- diagnostics ----------------------------------------------------------------------------
     def initial_overlaps(self, model, x: np.ndarray | None = None) -> dict:
@@ -417,7 +452,7 @@ class ParticleContact(CheckpointedTerm):
             return {"pairs": 0, "max_penetration": 0.0, "max_penetration_fraction": 0.0, "parts": []}
         skin = max(self.search.skin, INITIAL_OVERLAP_PROBE_EDGES * self.median_edge)
         probe = ParticleContact(penalty_scale=self.penalty_scale, skin=skin, pairs=self.pairs,
-                                stiffness=self.stiffness, master_stiffness=self.master_stiffness)
+                                stiffness=self.stiffness, master_stiffness=self.master_stiffness)  # every slot
         probe.bind(model)
         state = _Probe(x)
         probe.apply(model, state)

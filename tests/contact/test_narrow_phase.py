@@ -1,0 +1,100 @@
+"""The narrow phase over the slots that may act (``ParticleContact(narrow_phase="active")``)
+against the narrow phase over every slot: the same acting pairs, forces and energies to the
+bit at every step, because a skipped slot is one that the clearance bound proves clear of
+its part (mpfem.contact._kernels, "Slots that cannot act")."""
+
+import numpy as np
+import pytest
+
+from mpfem.contact import _kernels as CK
+from mpfem.contact.penalty import ParticleContact
+from mpfem.errors import InputError
+from mpfem.solver.simulation import Simulation
+
+from contact_setups import colliding_spheres
+
+#: The slot buffers that make an acting pair's force and energy (compared bit for bit).
+ACTING_BUFFERS = ("p_f", "p_fn", "p_e", "p_d", "p_dw")
+
+
+class _Shadow:
+    """The state fields ParticleContact.apply reads, on the run's x and v, with its own force."""
+
+    def __init__(self, state):
+        self.x, self.v, self.dt, self.t, self.step = state.x, state.v, state.dt, state.t, state.step
+        self.force = np.zeros_like(state.x)
+
+
+class _Twin(ParticleContact):
+    """Every-slot contact that drives the run, with an active-slots twin applied to the same
+    state at every step; mismatches are collected, not raised inside the solver loop."""
+
+    def __init__(self, **options):
+        super().__init__(narrow_phase="all", **options)
+        self.twin = ParticleContact(narrow_phase="active", **options)
+        self.mismatches = []
+        self.steps = 0
+        self.acting_steps = 0
+
+    def bind(self, model):
+        super().bind(model)
+        self.twin.bind(model)
+
+    def apply(self, model, state):
+        super().apply(model, state)
+        self.twin.apply(model, _Shadow(state))
+        self.steps += 1
+        acting = self.p_tri >= 0
+        self.acting_steps += bool(acting.any())
+        if not np.array_equal(self.p_tri, self.twin.p_tri):
+            self.mismatches.append((state.step, "acting pairs"))
+            return
+        for name in ACTING_BUFFERS:
+            if not np.array_equal(getattr(self, name)[acting], getattr(self.twin, name)[acting]):
+                self.mismatches.append((state.step, name))
+        if self.energies() != self.twin.energies() or self._pen != self.twin._pen:
+            self.mismatches.append((state.step, "energies"))
+        if not np.array_equal(self.part_forces(model), self.twin.part_forces(model)):
+            self.mismatches.append((state.step, "part forces"))
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.2])
+def test_active_slots_give_every_slots_forces_bit_for_bit(coarse_spheres, friction):
+    """Two spheres collide obliquely and separate (4 m/s closing, frictionless and mu = 0.2, so
+    the slip history is carried too): at every step the active-slots narrow phase finds the same
+    acting pairs with the same forces, energies, deepest penetration and per-part forces, to the
+    bit, as the narrow phase over every slot (the reference), while it visits fewer slots."""
+    model = colliding_spheres(coarse_spheres)
+    term = _Twin(friction=friction)
+    Simulation(model, [term], duration=1.4e-5, history_every=50).run()
+    assert term.mismatches == []
+    assert term.acting_steps > 0.2 * term.steps  # in contact for a fifth of the run at least (30 % measured)
+    assert term.summary()["narrow_phase_visits"] == 1.0
+    # not vacuous: the twin skipped slots (the share it visited is reported in its summary)
+    assert term.twin.summary()["narrow_phase_visits"] < 0.9
+
+
+def test_part_motion_is_the_mean_shift_and_largest_deviation():
+    """part_motion against numpy: per part, the mean displacement of its contact nodes since the
+    build and the largest distance of a node's displacement from that mean (1e-12 mm: sums of a
+    few hundred terms of 0.1 mm; a part without contact nodes: zeros)."""
+    rng = np.random.default_rng(3)
+    n, s, parts = 400, 300, 4
+    x = rng.normal(size=(n, 3))
+    slaves = np.sort(rng.choice(n, size=s, replace=False)).astype(np.int64)
+    slave_part = rng.integers(0, parts - 1, size=s).astype(np.int64)  # the last part has none
+    x_ref = x[slaves] + rng.normal(scale=0.1, size=(s, 3))
+    shift, spread = np.full((parts, 3), 7.0), np.full(parts, 7.0)
+    CK.part_motion(slaves, slave_part, x, x_ref, shift, spread)
+    u = x[slaves] - x_ref
+    for p in range(parts - 1):
+        mine = slave_part == p
+        mean = u[mine].mean(axis=0)
+        assert np.allclose(shift[p], mean, rtol=0.0, atol=1e-12)
+        assert spread[p] == pytest.approx(np.linalg.norm(u[mine] - mean, axis=1).max(), abs=1e-12)
+    assert np.all(shift[-1] == 0.0) and spread[-1] == 0.0
+
+
+def test_bad_narrow_phase_names_the_field():
+    with pytest.raises(InputError, match="contact.narrow_phase"):
+        ParticleContact(narrow_phase="some")
