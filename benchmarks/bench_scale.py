@@ -6,7 +6,7 @@ ALLKE/ALLIE, then the issue's targets (met, or missed by how much) and the log-l
 contact time against the surface nodes. The same as ``mpfem bench --scale``.
 
     python benchmarks/bench_scale.py [--sizes 27,216,1000] [--threads 1] [--partial 1000=300]
-        [--contact-mass-scaling on|off] [--json]
+        [--contact-mass-scaling on|off] [--narrow-phase all|active] [--json]
 
 ``--partial N=STEPS`` runs that size for STEPS steps only and extrapolates the full run
 (labelled so). See ``mpfem.perf.scale`` for the method and docs/performance.md for figures.
@@ -28,6 +28,8 @@ def main(argv=None):
     ap.add_argument("--partial", default="", help="N=STEPS,...: partial runs, extrapolated")
     ap.add_argument("--contact-mass-scaling", choices=("on", "off"), default=None,
                     help="mass added to the nodes in contact (default: the compaction default)")
+    ap.add_argument("--narrow-phase", choices=("all", "active"), default=None,
+                    help="particle contact's narrow phase (default: the compaction default)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     from mpfem.perf.scale import format_table, parse_sizes, run_scale
@@ -35,6 +37,7 @@ def main(argv=None):
     partial = {int(n): int(s) for n, s in (p.split("=") for p in args.partial.split(",") if p)}
     cms = None if args.contact_mass_scaling is None else args.contact_mass_scaling == "on"
     out = run_scale(parse_sizes(args.sizes), threads=args.threads, partial=partial, contact_mass_scaling=cms,
+                    narrow_phase=args.narrow_phase,
                     progress=lambda m: print(m, file=sys.stderr, flush=True))
     print(json.dumps(out, indent=1, default=float) if args.json else format_table(out))
     RESULTS.mkdir(exist_ok=True)

@@ -34,7 +34,8 @@ SHRINK_ROUNDS = 20
 #: packing (its density, its contacts) is no longer small against what the run measures.
 MAX_SHRINK = 0.01
 _OUTPUT_KEYS = {"dir", "history_every", "fields_every"}
-_CONTACT_KEYS = {"friction", "penalty_scale", "tau_max", "skin", "pairs", "stiffness", "master_stiffness"}
+_CONTACT_KEYS = {"friction", "penalty_scale", "tau_max", "skin", "pairs", "stiffness", "master_stiffness",
+                 "narrow_phase"}
 _TOP_KEYS = {"material", "part", "wall", "solver", "output", "contact", "cylinder"}
 
 
@@ -110,6 +111,7 @@ class ContactSpec:
     pairs: list | None = None
     stiffness: str = "geometric"
     master_stiffness: str = "nodal"  # contact.penalty.DEFAULT_MASTER_STIFFNESS, or "facet"
+    narrow_phase: str = "all"  # contact.penalty.DEFAULT_NARROW_PHASE, or "active"
 
 
 @dataclass
@@ -240,7 +242,7 @@ class Scene:
         c = self.contact
         kwargs = {k: getattr(c, k) for k in ("penalty_scale", "tau_max", "skin") if getattr(c, k) is not None}
         return ParticleContact(friction=c.friction, pairs=c.pairs, stiffness=c.stiffness,
-                               master_stiffness=c.master_stiffness, **kwargs)
+                               master_stiffness=c.master_stiffness, narrow_phase=c.narrow_phase, **kwargs)
 
     def build_terms(self) -> list:
         from mpfem.contact.walls import DEFAULT_WALL_PENALTY_SCALE, CylinderWall, RigidWall, WallMotion
@@ -370,6 +372,13 @@ def _master_stiffness(c):
     from mpfem.contact.penalty import DEFAULT_MASTER_STIFFNESS, MASTER_STIFFNESS_KINDS
 
     return _string(c, "master_stiffness", "contact", DEFAULT_MASTER_STIFFNESS, MASTER_STIFFNESS_KINDS)
+
+
+def _narrow_phase(c):
+    """Which pair slots the narrow phase visits: "all" (the default) or "active"."""
+    from mpfem.contact.penalty import DEFAULT_NARROW_PHASE, NARROW_PHASE_KINDS
+
+    return _string(c, "narrow_phase", "contact", DEFAULT_NARROW_PHASE, NARROW_PHASE_KINDS)
 
 
 def _penalty_scale(d, where):
@@ -723,7 +732,8 @@ def _contact(c, part_names):
     return ContactSpec(friction=friction, penalty_scale=_penalty_scale(c, "contact"),
                        tau_max=_number(c, "tau_max", "contact", positive=True),
                        skin=_number(c, "skin", "contact", positive=True, length=True), pairs=pairs,
-                       stiffness=_stiffness(c, "contact"), master_stiffness=_master_stiffness(c))
+                       stiffness=_stiffness(c, "contact"), master_stiffness=_master_stiffness(c),
+                       narrow_phase=_narrow_phase(c))
 
 
 def _mesh_of(p: PartSpec):

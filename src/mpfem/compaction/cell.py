@@ -24,7 +24,7 @@ import numpy as np
 
 from mpfem.compaction.programme import DEFAULT_DENSITY_CAP, DEFAULT_TIME_PER_VOLUME_STRAIN  # noqa: F401
 from mpfem.compaction.config import CELL_KINDS, material_of_label
-from mpfem.contact.penalty import DEFAULT_MASTER_STIFFNESS
+from mpfem.contact.penalty import DEFAULT_MASTER_STIFFNESS, DEFAULT_NARROW_PHASE
 from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR
 from mpfem.errors import InputError, InstabilityError
 
@@ -125,6 +125,8 @@ class CompactionSpec:
     stiffness: str = "geometric"
     #: particle contact's master side: "nodal" or "facet" (contact.penalty, docs/contact.md)
     master_stiffness: str = DEFAULT_MASTER_STIFFNESS
+    #: particle contact's narrow phase: "all" or "active" (contact.penalty, docs/performance.md)
+    narrow_phase: str = DEFAULT_NARROW_PHASE
     #: mass added to the nodes in contact so that the springs keep the target increment
     #: (solver.contact_mass; walls, die and periodic cells); None: COMPACTION_CONTACT_MASS_SCALING
     #: (PERIODIC_CONTACT_MASS_SCALING on the periodic cell) where ``mass_scaling`` has a target
@@ -302,6 +304,7 @@ class CompactionTest:
             contact["penalty_scale"] = s.contact_penalty_scale * self._mass_scale_factor()
         contact["stiffness"] = s.stiffness
         contact["master_stiffness"] = s.master_stiffness
+        contact["narrow_phase"] = s.narrow_phase
         solver = {"duration": self.duration, "element": s.element, "dt_safety": s.dt_safety,
                   "bulk_viscosity": list(s.bulk_viscosity)}
         if s.mass_scaling:
@@ -381,7 +384,8 @@ class CompactionTest:
 
         s = self.spec
         cell = PeriodicCell(self.programme, self.lengths0, s.axial_axis)
-        options = {"friction": s.friction, "tau_max": s.tau_max, "master_stiffness": s.master_stiffness}
+        options = {"friction": s.friction, "tau_max": s.tau_max, "master_stiffness": s.master_stiffness,
+                   "narrow_phase": s.narrow_phase}
         if s.contact_penalty_scale is not None:
             options["penalty_scale"] = s.contact_penalty_scale
         contact = PeriodicContact(ParticleContact(**options), cell.geometry)

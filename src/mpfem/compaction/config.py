@@ -8,7 +8,7 @@ Tables and keys (units and defaults in docs/compaction.md)::
     [material]  model, E, nu, density, hardening, beyond_table
     [material.LABEL]  the same keys, for the particles a packing labels LABEL (a mixture;
                 the keys not given are [material]'s); unlabelled particles get [material]
-    [contact]   friction, penalty_scale, tau_max, wall_penalty_scale, stiffness, master_stiffness
+    [contact]   friction, penalty_scale, tau_max, wall_penalty_scale, stiffness, master_stiffness, narrow_phase
     [cell]      kind, packing, axial_axis, diameter, wall_friction
     [solver]    element, dt_safety, bulk_viscosity, mass_scaling, threads, contact_mass_scaling
     [output]    dir, history_every, fields_every, checkpoint_every
@@ -36,6 +36,7 @@ FIELDS = {
     ("contact", "friction"): "friction", ("contact", "penalty_scale"): "contact_penalty_scale",
     ("contact", "tau_max"): "tau_max", ("contact", "wall_penalty_scale"): "wall_penalty_scale",
     ("contact", "stiffness"): "stiffness", ("contact", "master_stiffness"): "master_stiffness",
+    ("contact", "narrow_phase"): "narrow_phase",
     ("cell", "kind"): "cell", ("cell", "packing"): "packing", ("cell", "axial_axis"): "axial_axis",
     ("cell", "diameter"): "diameter", ("cell", "wall_friction"): "wall_friction",
     ("solver", "element"): "element", ("solver", "dt_safety"): "dt_safety",
@@ -62,6 +63,7 @@ COMMENTS = {
     "wall_friction": "die cell: Coulomb coefficient of the die wall (punches frictionless)",
     "stiffness": '"geometric" (k = f K A^2 / V) or "mass" (k = 0.1 scale m / dt^2: contact never cuts dt)',
     "master_stiffness": '"nodal" (the master\'s k continuous across its edges) or "facet" (older results)',
+    "narrow_phase": '"all" (every pair slot at every step) or "active" (only the slots that may touch: faster)',
     "packing": "packing folder or packing.json (absent: the embedded default)",
     "axial_axis": "0, 1 or 2 (x, y, z)", "element": '"tet4-anp" (averaged nodal pressure) or "tet4"',
     "dt_safety": "fraction of the stable increment", "bulk_viscosity": "[linear, quadratic]",
@@ -248,7 +250,7 @@ def _step(i: int, s: dict) -> dict:
 _NUMBERS = {"E", "nu", "density", "friction", "contact_penalty_scale", "tau_max", "wall_penalty_scale",
             "dt_safety", "diameter", "wall_friction"}
 _INTEGERS = {"axial_axis": 0, "history_every": 1, "fields_every": 0, "checkpoint_every": 0, "threads": 1}
-_STRINGS = {"model", "beyond_table", "cell", "packing", "element", "stiffness", "master_stiffness"}
+_STRINGS = {"model", "beyond_table", "cell", "packing", "element", "stiffness", "master_stiffness", "narrow_phase"}
 
 
 def _value(name: str, value, where: str):

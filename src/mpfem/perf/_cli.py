@@ -1,6 +1,6 @@
 """``mpfem bench [--quick] [--json] [--size S] [--only SECTION ...] [--out DIR]``,
 ``mpfem bench --scale [--sizes 27,216,1000] [--threads N] [--partial N=STEPS,...]
-[--contact-mass-scaling on|off] [--json]`` and
+[--contact-mass-scaling on|off] [--narrow-phase all|active] [--json]`` and
 ``mpfem export inp SCENE.toml OUT.inp [--walls boundary|rigid] [--dt S]``."""
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ def register(subparsers) -> None:
                    help="--scale: run these sizes for STEPS steps only and extrapolate the full run")
     p.add_argument("--contact-mass-scaling", choices=("on", "off"), default=None,
                    help="--scale: mass added to the nodes in contact (default: the compaction default)")
+    p.add_argument("--narrow-phase", choices=("all", "active"), default=None,
+                   help="--scale: particle contact's narrow phase (default: the compaction default)")
     p.set_defaults(func=_bench)
 
     e = subparsers.add_parser("export", help="export a scene to another solver's input format",
@@ -92,7 +94,8 @@ def _bench_scale(args) -> int:
         print(msg, file=sys.stderr if args.json else sys.stdout, flush=True)
 
     cms = None if args.contact_mass_scaling is None else args.contact_mass_scaling == "on"
-    out = run_scale(sizes, threads=args.threads, partial=partial, progress=progress, contact_mass_scaling=cms)
+    out = run_scale(sizes, threads=args.threads, partial=partial, progress=progress, contact_mass_scaling=cms,
+                    narrow_phase=args.narrow_phase)
     print(json.dumps(out, default=float) if args.json else format_table(out))
     return 0
 

@@ -6,7 +6,7 @@ the same generator as ``mpfem packing --n 27 --seed 6``); the others are made on
 ``mpfem packing --n N --seed PACKING_SEED`` and cached (``benchmarks/results/packings/`` by
 default), with the generation time kept beside them (``generation.json``).
 
-Each size runs in a fresh process (``python -m mpfem.perf.scale PACKING THREADS MAX_STEPS [CMS]``), so
+Each size runs in a fresh process (``python -m mpfem.perf.scale PACKING THREADS MAX_STEPS [CMS [NARROW]]``), so
 that the peak resident memory (``ru_maxrss``) is that run's alone. The run is the compaction job
 as ``mpfem compact`` builds it (``CompactionTest``, the shipped defaults), with every term's
 ``apply`` and the element forces wrapped in a timer. Figures per run:
@@ -120,9 +120,10 @@ def _timed(obj, name: str, timers: dict, key: str) -> None:
 
 
 def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_density: float = TO_DENSITY,
-              contact_mass_scaling: bool | None = None) -> dict:
+              contact_mass_scaling: bool | None = None, narrow_phase: str | None = None) -> dict:
     """One closed-die run of ``packing`` (None: the default) in this process; see the module docstring.
-    ``contact_mass_scaling``: the compaction option of that name (None: the compaction default)."""
+    ``contact_mass_scaling``, ``narrow_phase``: the compaction options of those names (None: the
+    compaction default)."""
     import numba
 
     from mpfem.compaction import CompactionSpec, CompactionTest
@@ -131,6 +132,8 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
     threads = min(threads, numba.config.NUMBA_NUM_THREADS)  # the threads the run gets (NUMBA_NUM_THREADS caps them)
     numba.set_num_threads(threads)
     options = {} if contact_mass_scaling is None else {"contact_mass_scaling": bool(contact_mass_scaling)}
+    if narrow_phase is not None:
+        options["narrow_phase"] = narrow_phase
     test = CompactionTest(CompactionSpec(packing=packing, to_density=to_density, threads=threads, **options))
     timers: dict[str, float] = {}
     stamps: list[tuple[int, float, float]] = []
@@ -185,6 +188,11 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
                                                if out["surface_nodes"] and steps else None)
     out["broad_phase_builds"] = s.get("contact.broad_phase_builds")
     out["pair_slots_final"] = contact.search.n_slots if contact is not None else 0
+    out["contact_cpu_ms_per_step"] = 1e3 * out["cpu_contact_s"] / steps if steps else None
+    out["contact_ns_per_pair_slot_step"] = (1e9 * out["cpu_contact_s"] / (steps * out["pair_slots_final"])
+                                            if out["pair_slots_final"] and steps else None)
+    out["narrow_phase"] = test.spec.narrow_phase
+    out["narrow_phase_visits"] = s.get("contact.narrow_phase_visits")
     out["candidates_final"] = contact.search.n_candidates if contact is not None else 0
     out["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * RSS_UNIT_BYTES
     out["build_peak_rss_bytes"] = holder.get("build_rss")
@@ -216,10 +224,10 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
 
 
 def run_child(packing: str | None, threads: int, max_steps: int, timeout: float | None = None,
-              contact_mass_scaling: bool | None = None) -> dict:
+              contact_mass_scaling: bool | None = None, narrow_phase: str | None = None) -> dict:
     """``scale_run`` in a fresh process (its own peak RSS); raises RuntimeError if it fails."""
     cmd = [sys.executable, "-m", "mpfem.perf.scale", packing or "default", str(threads), str(max_steps),
-           _CMS_WORDS[contact_mass_scaling]]
+           _CMS_WORDS[contact_mass_scaling], narrow_phase or "default"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     if proc.returncode != 0:
         raise RuntimeError(f"scale run {packing or 'default'} failed: {proc.stderr.strip()[-800:]}")
@@ -275,7 +283,7 @@ def linear_fit(rows: list[dict]) -> dict | None:
 
 
 def run_scale(sizes=SIZES, threads: int = 1, partial: dict | None = None, cache=None, progress=print,
-              contact_mass_scaling: bool | None = None) -> dict:
+              contact_mass_scaling: bool | None = None, narrow_phase: str | None = None) -> dict:
     """Every size of ``sizes`` (particles), each in its own process; ``partial`` {n: max_steps}
     runs those sizes partially (module docstring); ``contact_mass_scaling`` as ``scale_run``.
     Returns {"rows", "targets", "contact_scaling"}."""
@@ -287,7 +295,8 @@ def run_scale(sizes=SIZES, threads: int = 1, partial: dict | None = None, cache=
             progress(f"[bench --scale] {n} particles, {threads} thread(s)"
                      + (f", {partial[n]} steps (partial)" if partial.get(n) else "")
                      + f" ... (load {os.getloadavg()[0]:.2f})")
-        row = run_child(path, threads, int(partial.get(n, 0)), contact_mass_scaling=contact_mass_scaling)
+        row = run_child(path, threads, int(partial.get(n, 0)), contact_mass_scaling=contact_mass_scaling,
+                        narrow_phase=narrow_phase)
         row["packing"] = gen.get("source")
         row["generation_s"] = gen.get("generation_s")
         rows.append(row)
@@ -300,7 +309,9 @@ COLUMNS = (("particles", "particles", "d"), ("tets", "tets", "d"), ("steps", "st
            ("wall s", "wall_s", ".1f"), ("CPU s", "cpu_s", ".1f"), ("CPU ns/el-step", "cpu_ns_per_element_step", ".0f"),
            ("elem CPU ns", "cpu_element_ns_per_element_step", ".0f"), ("all-in/elem", "cpu_all_in_over_element", ".2f"),
            ("contact", "cpu_contact_share", ".1%"), ("walls", "cpu_walls_share", ".1%"),
-           ("contact ns/node-step", "contact_ns_per_surface_node_step", ".1f"),
+           ("contact CPU ms/step", "contact_cpu_ms_per_step", ".2f"), ("surface nodes", "surface_nodes", "d"),
+           ("pair slots", "pair_slots_final", "d"), ("contact ns/node-step", "contact_ns_per_surface_node_step", ".1f"),
+           ("contact ns/slot-step", "contact_ns_per_pair_slot_step", ".1f"),
            ("B/elem", "bytes_per_element", ".0f"), ("ALLKE/ALLIE", "ke_ie", ".2%"))
 
 
@@ -342,7 +353,9 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     packing = None if argv[0] == "default" else argv[0]
     cms = {word: value for value, word in _CMS_WORDS.items()}[argv[3] if len(argv) > 3 else "default"]
-    print(json.dumps(scale_run(packing, int(argv[1]), int(argv[2]), contact_mass_scaling=cms), default=float))
+    narrow = argv[4] if len(argv) > 4 and argv[4] != "default" else None
+    print(json.dumps(scale_run(packing, int(argv[1]), int(argv[2]), contact_mass_scaling=cms, narrow_phase=narrow),
+                     default=float))
     return 0
 
 
