@@ -3,6 +3,7 @@ against the narrow phase over every slot: the same acting pairs, forces and ener
 bit at every step, because a skipped slot is one that the clearance bound proves clear of
 its part (mpfem.contact._kernels, "Slots that cannot act")."""
 
+import numba
 import numpy as np
 import pytest
 
@@ -72,6 +73,21 @@ def test_active_slots_give_every_slots_forces_bit_for_bit(coarse_spheres, fricti
     assert term.summary()["narrow_phase_visits"] == 1.0
     # not vacuous: the twin skipped slots (the share it visited is reported in its summary)
     assert term.twin.summary()["narrow_phase_visits"] < 0.9
+
+
+def test_active_slots_give_the_same_bits_on_one_and_two_threads(coarse_spheres):
+    """The active-slots collision (mu = 0.2) on 1 and 2 threads: the same positions and energies
+    to the bit (each slave writes only its own slots; part_motion is serial)."""
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs 2 numba threads")
+    runs = []
+    for threads in (1, 2):
+        model = colliding_spheres(coarse_spheres)
+        sim = Simulation(model, [ParticleContact(friction=0.2, narrow_phase="active")], duration=6e-6,
+                         history_every=10, threads=threads)
+        runs.append(sim.run())
+    assert np.array_equal(runs[0].state.x, runs[1].state.x)
+    assert np.array_equal(runs[0].history["energy"]["ETOTAL"], runs[1].history["energy"]["ETOTAL"])
 
 
 def test_part_motion_is_the_mean_shift_and_largest_deviation():
