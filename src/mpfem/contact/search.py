@@ -9,9 +9,13 @@ than skin / 2 since that build. Between builds every node has moved less than sk
 node that touches a triangle (or penetrates it by less than the skin) was inside the triangle's
 grown box at the build: the list cannot miss a contact that starts between builds.
 
-Grid: cell edge h = the largest grown-box edge (so a box overlaps at most 2 x 2 x 2 cells),
-origin at the lower corner of all boxes; the cell count is capped (h grows) so that a stray
-node cannot blow up the memory. Each triangle is listed in every cell its box overlaps (a
+Grid: cell edge h = the mean over the grown boxes of each box's largest edge (a typical box
+overlaps 2 x 2 x 2 cells, the largest a few more), origin at the lower corner of all boxes; the
+cell count is capped (h grows) so that a stray node cannot blow up the memory. The cell size
+changes only the work, never the candidates: a node looks in its own cell, where every box
+that holds it is listed, in triangle order. (Until session 6 h was the largest box edge: on the
+default job's 8,640 facets its 600 cells held ~55 facets each, and a slave node tested them
+all; the mean box edge halves the candidate pass there, the same lists.) Each triangle is listed in every cell its box overlaps (a
 counting sort, serial, in triangle order); each slave node looks only in its own cell.
 
 Pair slots: the candidates of each slave node are then grouped by the part of their triangle
@@ -181,11 +185,28 @@ def group_by_part(cand_ptr, cand_tri, tri_part):
     return slot_ptr, slot_part, slot_cand_ptr, grouped
 
 
+@nb.njit(cache=True)
+def box_extent(boxes, lo, hi):
+    """lo (3,), hi (3,) <- the corners of the union of the boxes; returns the mean over the
+    boxes of each box's largest edge (mm). One serial pass."""
+    for d in range(3):
+        lo[d] = math.inf
+        hi[d] = -math.inf
+    total = 0.0
+    for t in range(boxes.shape[0]):
+        edge = 0.0
+        for d in range(3):
+            lo[d] = min(lo[d], boxes[t, d])
+            hi[d] = max(hi[d], boxes[t, d + 3])
+            edge = max(edge, boxes[t, d + 3] - boxes[t, d])
+        total += edge
+    return total / boxes.shape[0]
+
+
 def grid_shape(boxes: np.ndarray, max_cells: int) -> tuple[np.ndarray, float, tuple[int, int, int]]:
-    """(origin (3,), cell edge h, (nx, ny, nz)) of the grid over the boxes."""
-    lo = boxes[:, :3].min(axis=0)
-    hi = boxes[:, 3:].max(axis=0)
-    h = float(np.max(boxes[:, 3:] - boxes[:, :3]))
+    """(origin (3,), cell edge h, (nx, ny, nz)) of the grid over the boxes (module docstring)."""
+    lo, hi = np.empty(3), np.empty(3)
+    h = float(box_extent(boxes, lo, hi))
     span = np.maximum(hi - lo, h)
     dims = np.maximum(np.ceil(span / h).astype(np.int64), 1)
     total = float(np.prod(dims.astype(np.float64)))
