@@ -33,6 +33,10 @@ def test_partial_default_job_reports_every_column(capsys):
     assert row["particles"] == 27 and row["steps"] == 10 and row["extrapolated"] is True
     assert row["surface_nodes"] > 0 and row["bytes_per_element"] > 0
     assert 0.0 < row["cpu_contact_share"] < 1.0
+    # contact's pieces are all timed (the narrow phase ran; none is negative)
+    split = row["contact_split_cpu_s"]
+    assert set(split) == {key for *_, key in scale.CONTACT_PIECES}
+    assert split["contact_narrow"] > 0.0 and min(split.values()) >= 0.0
     assert row["steps_projected"] == pytest.approx(row["loading_time_s"] / row["dt"])
     assert row["cpu_s_projected"] == pytest.approx(row["cpu_step_s"] * row["steps_projected"])
     assert any("default job" in line and "EXTRAPOLATED" in line for line in out["targets"])
@@ -51,9 +55,11 @@ def test_partial_run_with_contact_mass_scaling_takes_the_target_increment(capsys
     # --contact-mass-scaling on: mass is added to the nodes in contact so that the penalty
     # springs do not cut the increment; the run's increment is the mass-scaling target (the
     # reference: the model's target_dt), and the memory figures are there
+    # (with --narrow-phase active: the option reaches the run, which reports its share of slot visits)
     assert main(["bench", "--scale", "--sizes", "27", "--partial", "27=10", "--contact-mass-scaling", "on",
-                 "--json"]) == 0
+                 "--narrow-phase", "active", "--json"]) == 0
     (row,) = json.loads(capsys.readouterr().out)["rows"]
+    assert row["narrow_phase"] == "active" and 0.0 < row["narrow_phase_visits"] <= 1.0
     assert row["contact_mass_scaling"] is True
     assert row["dt"] == pytest.approx(row["target_dt"], rel=1e-12)
     assert 0 < row["build_peak_rss_bytes"] <= row["peak_rss_bytes"]

@@ -23,7 +23,13 @@ as ``mpfem compact`` builds it (``CompactionTest``, the shipped defaults), with 
 - ``contact_ns_per_surface_node_step``: the particle-contact CPU time per contact (surface)
   node and step, flat when contact scales linearly with the surface; ``pair_slots_final`` and
   ``candidates_final`` the broad phase's (slave node, other part) slots and candidate facets at
-  the end;
+  the end; ``contact_cpu_ms_per_step`` and ``contact_ns_per_pair_slot_step`` the same time per
+  step and per slot and step (slots at the end); ``contact_split_cpu_s`` the CPU s of contact's
+  pieces (``CONTACT_PIECES``: builds, rebuild check, parts' motion, narrow phase with the force
+  kernel, scatter, and the selective mass update, a term of its own; every call in the run, also
+  the few outside the step: the initial-overlap probe's build, the history's part forces);
+  ``narrow_phase`` and
+  ``narrow_phase_visits`` (the share of slot-steps the narrow phase visited);
 - ``bytes_per_element``: peak RSS over tets; ``peak_rss_bytes`` that peak (bytes) and
   ``build_peak_rss_bytes`` the peak when the model is built, before the first step;
 - ``contact_mass_scaling``: whether the run added mass to the nodes in contact (``CMS`` = on, off
@@ -119,6 +125,26 @@ def _timed(obj, name: str, timers: dict, key: str) -> None:
     setattr(obj, name, wrapper)
 
 
+#: The pieces of particle contact timed in a run (``contact_split``): (module or class, function,
+#: key). The broad phase's builds, the rebuild check, the parts' motion (narrow_phase "active"),
+#: the narrow phase with the force kernel, the scatter; and the selective mass update, a term of
+#: its own. Wrapped in the run's child process only.
+CONTACT_PIECES = (("mpfem.contact.search", "BroadPhase", "build", "contact_build"),
+                  ("mpfem.contact.search", None, "max_displacement2", "contact_check"),
+                  ("mpfem.contact._kernels", None, "part_motion", "contact_motion"),
+                  ("mpfem.contact._kernels", None, "pair_forces", "contact_narrow"),
+                  ("mpfem.contact._kernels", None, "scatter", "contact_scatter"),
+                  ("mpfem.solver.contact_mass", "ContactMassScaling", "apply", "contact_mass"))
+
+
+def _time_contact_pieces(timers: dict) -> None:
+    import importlib
+
+    for module, owner, name, key in CONTACT_PIECES:
+        obj = importlib.import_module(module)
+        _timed(getattr(obj, owner) if owner else obj, name, timers, key)
+
+
 def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_density: float = TO_DENSITY,
               contact_mass_scaling: bool | None = None, narrow_phase: str | None = None) -> dict:
     """One closed-die run of ``packing`` (None: the default) in this process; see the module docstring.
@@ -146,6 +172,7 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
         if max_steps > 0:
             sim.max_steps = max_steps
         _timed(sim.internal, "apply", timers, "elements")
+        _time_contact_pieces(timers)
         for term in sim.terms:
             kind = "contact" if term.name == "contact" else ("walls" if getattr(term, "kind", "") == "wall" else "other")
             _timed(term, "apply", timers, kind)
@@ -175,6 +202,7 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
     for key in ("elements", "contact", "walls", "other"):
         out[f"{key}_s"] = timers.get(key, 0.0)
         out[f"cpu_{key}_s"] = timers.get("cpu_" + key, 0.0)
+    out["contact_split_cpu_s"] = {key: timers.get("cpu_" + key, 0.0) for *_, key in CONTACT_PIECES}
     out["element_ns_per_element_step"] = 1e9 * out["elements_s"] / max(steps * tets, 1)
     out["cpu_element_ns_per_element_step"] = 1e9 * out["cpu_elements_s"] / max(steps * tets, 1)
     out["all_in_over_element"] = wall / out["elements_s"] if out["elements_s"] > 0 else None
@@ -328,6 +356,12 @@ def format_table(out: dict) -> str:
             lines.append(f"  ({r['particles']} particles: partial run of {r['steps']} steps; EXTRAPOLATED full run "
                          f"{r['steps_projected']:.0f} steps x {r['cpu_step_s'] * 1e3:.1f} ms CPU = "
                          f"{r['cpu_s_projected']:.0f} CPU s; wall {r['wall_s_projected']:.0f} s at this load)")
+    for r in out["rows"]:
+        split = r.get("contact_split_cpu_s") or {}
+        if split:
+            lines.append(f"  ({r['particles']} particles: contact CPU s " + ", ".join(
+                f"{k.removeprefix('contact_')} {v:.3g}" for k, v in split.items())
+                + f"; narrow phase {r.get('narrow_phase')}, slot visits {r.get('narrow_phase_visits') or 0:.1%})")
     lines.extend(out["targets"])
     cs = out.get("contact_scaling")
     if cs:
