@@ -131,3 +131,27 @@ def test_narrow_phase_reaches_the_term_from_a_scene_and_the_compaction_file():
     assert _contact(CompactionTest(active).scene_dict()["contact"], ["a"]).narrow_phase == "active"
     with pytest.raises(InputError, match="contact.narrow_phase"):
         _contact({"narrow_phase": "some"}, ["a", "b"])
+
+
+def test_active_slots_resume_gives_the_same_bits(tmp_path):
+    """A periodic run (one sphere pressing on its images, selective mass scaling, the active-slots
+    narrow phase) resumed from a checkpoint ends with the same curve and masses, bit for bit, as
+    the uninterrupted run: the skip bounds and the parts' motion are carried by the checkpoint."""
+    import shutil
+
+    from mpfem.compaction.cell import CompactionSpec, CompactionTest
+    from mpfem.mesh.lattice import lattice_packing
+
+    sphere = lattice_packing("sc", 1, 0.5, 1.0, None)
+    spec = CompactionSpec(cell="periodic", friction=0.0, history_every=20, contact_mass_scaling=True,
+                          to_strain=0.08, checkpoint_every=400, narrow_phase="active")
+    first = CompactionTest(spec, out_dir=tmp_path / "a", packing=sphere).run()
+    assert first.summary["contact.narrow_phase_visits"] < 1.0
+    folder = tmp_path / "b"
+    folder.mkdir()
+    for name in ("checkpoint.h5", "compaction.json"):
+        shutil.copy(tmp_path / "a" / name, folder / name)
+    again = CompactionTest(spec, out_dir=folder, packing=sphere).run(resume=True)
+    for key in ("Sigma_a", "Sigma_r", "relative_density", "work"):
+        assert np.array_equal(again.macro[key], first.macro[key]), key
+    assert np.array_equal(again.result.model.masses.mass, first.result.model.masses.mass)
