@@ -6,7 +6,7 @@ the same generator as ``mpfem packing --n 27 --seed 6``); the others are made on
 ``mpfem packing --n N --seed PACKING_SEED`` and cached (``benchmarks/results/packings/`` by
 default), with the generation time kept beside them (``generation.json``).
 
-Each size runs in a fresh process (``python -m mpfem.perf.scale PACKING THREADS MAX_STEPS [CMS]``), so
+Each size runs in a fresh process (``python -m mpfem.perf.scale PACKING THREADS MAX_STEPS [CMS [NARROW]]``), so
 that the peak resident memory (``ru_maxrss``) is that run's alone. The run is the compaction job
 as ``mpfem compact`` builds it (``CompactionTest``, the shipped defaults), with every term's
 ``apply`` and the element forces wrapped in a timer. Figures per run:
@@ -23,7 +23,13 @@ as ``mpfem compact`` builds it (``CompactionTest``, the shipped defaults), with 
 - ``contact_ns_per_surface_node_step``: the particle-contact CPU time per contact (surface)
   node and step, flat when contact scales linearly with the surface; ``pair_slots_final`` and
   ``candidates_final`` the broad phase's (slave node, other part) slots and candidate facets at
-  the end;
+  the end; ``contact_cpu_ms_per_step`` and ``contact_ns_per_pair_slot_step`` the same time per
+  step and per slot and step (slots at the end); ``contact_split_cpu_s`` the CPU s of contact's
+  pieces (``CONTACT_PIECES``: builds, rebuild check, parts' motion, narrow phase with the force
+  kernel, scatter, and the selective mass update, a term of its own; every call in the run, also
+  the few outside the step: the initial-overlap probe's build, the history's part forces);
+  ``narrow_phase`` and
+  ``narrow_phase_visits`` (the share of slot-steps the narrow phase visited);
 - ``bytes_per_element``: peak RSS over tets; ``peak_rss_bytes`` that peak (bytes) and
   ``build_peak_rss_bytes`` the peak when the model is built, before the first step;
 - ``contact_mass_scaling``: whether the run added mass to the nodes in contact (``CMS`` = on, off
@@ -119,10 +125,31 @@ def _timed(obj, name: str, timers: dict, key: str) -> None:
     setattr(obj, name, wrapper)
 
 
+#: The pieces of particle contact timed in a run (``contact_split``): (module or class, function,
+#: key). The broad phase's builds, the rebuild check, the parts' motion (narrow_phase "active"),
+#: the narrow phase with the force kernel, the scatter; and the selective mass update, a term of
+#: its own. Wrapped in the run's child process only.
+CONTACT_PIECES = (("mpfem.contact.search", "BroadPhase", "build", "contact_build"),
+                  ("mpfem.contact.search", None, "max_displacement2", "contact_check"),
+                  ("mpfem.contact._kernels", None, "part_motion", "contact_motion"),
+                  ("mpfem.contact._kernels", None, "pair_forces", "contact_narrow"),
+                  ("mpfem.contact._kernels", None, "scatter", "contact_scatter"),
+                  ("mpfem.solver.contact_mass", "ContactMassScaling", "apply", "contact_mass"))
+
+
+def _time_contact_pieces(timers: dict) -> None:
+    import importlib
+
+    for module, owner, name, key in CONTACT_PIECES:
+        obj = importlib.import_module(module)
+        _timed(getattr(obj, owner) if owner else obj, name, timers, key)
+
+
 def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_density: float = TO_DENSITY,
-              contact_mass_scaling: bool | None = None) -> dict:
+              contact_mass_scaling: bool | None = None, narrow_phase: str | None = None) -> dict:
     """One closed-die run of ``packing`` (None: the default) in this process; see the module docstring.
-    ``contact_mass_scaling``: the compaction option of that name (None: the compaction default)."""
+    ``contact_mass_scaling``, ``narrow_phase``: the compaction options of those names (None: the
+    compaction default)."""
     import numba
 
     from mpfem.compaction import CompactionSpec, CompactionTest
@@ -131,6 +158,8 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
     threads = min(threads, numba.config.NUMBA_NUM_THREADS)  # the threads the run gets (NUMBA_NUM_THREADS caps them)
     numba.set_num_threads(threads)
     options = {} if contact_mass_scaling is None else {"contact_mass_scaling": bool(contact_mass_scaling)}
+    if narrow_phase is not None:
+        options["narrow_phase"] = narrow_phase
     test = CompactionTest(CompactionSpec(packing=packing, to_density=to_density, threads=threads, **options))
     timers: dict[str, float] = {}
     stamps: list[tuple[int, float, float]] = []
@@ -143,6 +172,7 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
         if max_steps > 0:
             sim.max_steps = max_steps
         _timed(sim.internal, "apply", timers, "elements")
+        _time_contact_pieces(timers)
         for term in sim.terms:
             kind = "contact" if term.name == "contact" else ("walls" if getattr(term, "kind", "") == "wall" else "other")
             _timed(term, "apply", timers, kind)
@@ -172,6 +202,7 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
     for key in ("elements", "contact", "walls", "other"):
         out[f"{key}_s"] = timers.get(key, 0.0)
         out[f"cpu_{key}_s"] = timers.get("cpu_" + key, 0.0)
+    out["contact_split_cpu_s"] = {key: timers.get("cpu_" + key, 0.0) for *_, key in CONTACT_PIECES}
     out["element_ns_per_element_step"] = 1e9 * out["elements_s"] / max(steps * tets, 1)
     out["cpu_element_ns_per_element_step"] = 1e9 * out["cpu_elements_s"] / max(steps * tets, 1)
     out["all_in_over_element"] = wall / out["elements_s"] if out["elements_s"] > 0 else None
@@ -185,6 +216,11 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
                                                if out["surface_nodes"] and steps else None)
     out["broad_phase_builds"] = s.get("contact.broad_phase_builds")
     out["pair_slots_final"] = contact.search.n_slots if contact is not None else 0
+    out["contact_cpu_ms_per_step"] = 1e3 * out["cpu_contact_s"] / steps if steps else None
+    out["contact_ns_per_pair_slot_step"] = (1e9 * out["cpu_contact_s"] / (steps * out["pair_slots_final"])
+                                            if out["pair_slots_final"] and steps else None)
+    out["narrow_phase"] = test.spec.narrow_phase
+    out["narrow_phase_visits"] = s.get("contact.narrow_phase_visits")
     out["candidates_final"] = contact.search.n_candidates if contact is not None else 0
     out["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * RSS_UNIT_BYTES
     out["build_peak_rss_bytes"] = holder.get("build_rss")
@@ -216,10 +252,10 @@ def scale_run(packing: str | None, threads: int = 1, max_steps: int = 0, to_dens
 
 
 def run_child(packing: str | None, threads: int, max_steps: int, timeout: float | None = None,
-              contact_mass_scaling: bool | None = None) -> dict:
+              contact_mass_scaling: bool | None = None, narrow_phase: str | None = None) -> dict:
     """``scale_run`` in a fresh process (its own peak RSS); raises RuntimeError if it fails."""
     cmd = [sys.executable, "-m", "mpfem.perf.scale", packing or "default", str(threads), str(max_steps),
-           _CMS_WORDS[contact_mass_scaling]]
+           _CMS_WORDS[contact_mass_scaling], narrow_phase or "default"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     if proc.returncode != 0:
         raise RuntimeError(f"scale run {packing or 'default'} failed: {proc.stderr.strip()[-800:]}")
@@ -275,7 +311,7 @@ def linear_fit(rows: list[dict]) -> dict | None:
 
 
 def run_scale(sizes=SIZES, threads: int = 1, partial: dict | None = None, cache=None, progress=print,
-              contact_mass_scaling: bool | None = None) -> dict:
+              contact_mass_scaling: bool | None = None, narrow_phase: str | None = None) -> dict:
     """Every size of ``sizes`` (particles), each in its own process; ``partial`` {n: max_steps}
     runs those sizes partially (module docstring); ``contact_mass_scaling`` as ``scale_run``.
     Returns {"rows", "targets", "contact_scaling"}."""
@@ -287,7 +323,8 @@ def run_scale(sizes=SIZES, threads: int = 1, partial: dict | None = None, cache=
             progress(f"[bench --scale] {n} particles, {threads} thread(s)"
                      + (f", {partial[n]} steps (partial)" if partial.get(n) else "")
                      + f" ... (load {os.getloadavg()[0]:.2f})")
-        row = run_child(path, threads, int(partial.get(n, 0)), contact_mass_scaling=contact_mass_scaling)
+        row = run_child(path, threads, int(partial.get(n, 0)), contact_mass_scaling=contact_mass_scaling,
+                        narrow_phase=narrow_phase)
         row["packing"] = gen.get("source")
         row["generation_s"] = gen.get("generation_s")
         rows.append(row)
@@ -300,7 +337,9 @@ COLUMNS = (("particles", "particles", "d"), ("tets", "tets", "d"), ("steps", "st
            ("wall s", "wall_s", ".1f"), ("CPU s", "cpu_s", ".1f"), ("CPU ns/el-step", "cpu_ns_per_element_step", ".0f"),
            ("elem CPU ns", "cpu_element_ns_per_element_step", ".0f"), ("all-in/elem", "cpu_all_in_over_element", ".2f"),
            ("contact", "cpu_contact_share", ".1%"), ("walls", "cpu_walls_share", ".1%"),
-           ("contact ns/node-step", "contact_ns_per_surface_node_step", ".1f"),
+           ("contact CPU ms/step", "contact_cpu_ms_per_step", ".2f"), ("surface nodes", "surface_nodes", "d"),
+           ("pair slots", "pair_slots_final", "d"), ("contact ns/node-step", "contact_ns_per_surface_node_step", ".1f"),
+           ("contact ns/slot-step", "contact_ns_per_pair_slot_step", ".1f"),
            ("B/elem", "bytes_per_element", ".0f"), ("ALLKE/ALLIE", "ke_ie", ".2%"))
 
 
@@ -317,6 +356,12 @@ def format_table(out: dict) -> str:
             lines.append(f"  ({r['particles']} particles: partial run of {r['steps']} steps; EXTRAPOLATED full run "
                          f"{r['steps_projected']:.0f} steps x {r['cpu_step_s'] * 1e3:.1f} ms CPU = "
                          f"{r['cpu_s_projected']:.0f} CPU s; wall {r['wall_s_projected']:.0f} s at this load)")
+    for r in out["rows"]:
+        split = r.get("contact_split_cpu_s") or {}
+        if split:
+            lines.append(f"  ({r['particles']} particles: contact CPU s " + ", ".join(
+                f"{k.removeprefix('contact_')} {v:.3g}" for k, v in split.items())
+                + f"; narrow phase {r.get('narrow_phase')}, slot visits {r.get('narrow_phase_visits') or 0:.1%})")
     lines.extend(out["targets"])
     cs = out.get("contact_scaling")
     if cs:
@@ -342,7 +387,9 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     packing = None if argv[0] == "default" else argv[0]
     cms = {word: value for value, word in _CMS_WORDS.items()}[argv[3] if len(argv) > 3 else "default"]
-    print(json.dumps(scale_run(packing, int(argv[1]), int(argv[2]), contact_mass_scaling=cms), default=float))
+    narrow = argv[4] if len(argv) > 4 and argv[4] != "default" else None
+    print(json.dumps(scale_run(packing, int(argv[1]), int(argv[2]), contact_mass_scaling=cms, narrow_phase=narrow),
+                     default=float))
     return 0
 
 
