@@ -323,6 +323,7 @@ class Programme:
         self.last_loading: ProgrammeStep | None = None
         #: the probe runs the shear stages too (a cell that shears: the periodic one)
         self.probe_shear = False
+        self._strain_at = None  # (t, segment, strain) of the last ``strain`` call
         self.start_step(0, 0.0, np.zeros(3), 0.0, 0.0)
 
     # -- planning ---------------------------------------------------------------------------
@@ -392,12 +393,17 @@ class Programme:
         transit = self.time_per_volume_strain / TRANSITS_PER_VOLUME_STRAIN
         return PROBE_RAMP_TRANSITS * transit, PROBE_HOLD_TRANSITS * transit
 
+    @property
+    def probing(self) -> bool:
+        """Whether the segment running now is a probe (``observe`` then takes the stresses)."""
+        return self.current.stop == "probe" and self.finished_at is None
+
     def observe(self, t: float, sigma: np.ndarray) -> None:
         """Accumulate the cell's Voigt Cauchy stress (6,: normal, then yz, zx, xy; MPa,
         compressive positive, i.e. -sigma) during the second half of each probe stage's hold
         (two windows: the relaxation check)."""
         seg = self.current
-        if seg.stop != "probe" or self.finished_at is not None:
+        if not self.probing:
             return
         k, r = seg.probe_stage(t)
         if r < 0.5:
@@ -437,10 +443,18 @@ class Programme:
         return self.segments[-1]
 
     def strain(self, t: float) -> np.ndarray:
+        """(3,) the cell's wall strains at time t, read-only: computed once for all the calls of
+        an increment (the moving walls, the cell's stresses) at the same time and segment."""
         seg = self.current
         if self.finished_at is not None:
             t = min(t, self.finished_at)
-        return seg.strain(t)
+        at = self._strain_at
+        if at is not None and at[0] == t and at[1] is seg:
+            return at[2]
+        strain = seg.strain(t)
+        strain.flags.writeable = False
+        self._strain_at = (t, seg, strain)
+        return strain
 
     def shear(self, t: float) -> np.ndarray:
         """(3,) the cell's engineering shear strains (yz, zx, xy) at time t (the probe's)."""
@@ -538,6 +552,7 @@ class ProgrammeControl:
         self._model = self._state = None
         self._filtered = None  # (axial, mean) stress averaged over ~STRESS_FILTER_INCREMENTS
         self.overlap_note = None
+        self._lengths_at = None  # (strain, edge lengths) of the last ``edge_lengths`` call
 
     def bind(self, model) -> None:
         self._model = model
@@ -559,13 +574,21 @@ class ProgrammeControl:
         return float(sigma[self.programme.axial_axis]), float(sigma.mean()), sigma
 
     def edge_lengths(self, t: float) -> np.ndarray:
-        return self.lengths0 * np.exp(self.programme.strain(t))
+        """(3,) the cell's edge lengths (mm) at time t, read-only (kept while the strain is)."""
+        strain = self.programme.strain(t)
+        at = self._lengths_at
+        if at is None or at[0] is not strain:
+            lengths = self.lengths0 * np.exp(strain)
+            lengths.flags.writeable = False
+            self._lengths_at = at = (strain, lengths)
+        return at[1]
 
     def apply(self, model, state) -> None:
         self._state = state
         axial, mean, sigma = self.stresses(state.t)
-        shear = np.zeros(3) if self.shear_source is None else self.shear_source(state.t)
-        self.programme.observe(state.t, np.concatenate([sigma, shear]))
+        if self.programme.probing:  # the probe's stresses (observe takes them only then)
+            shear = np.zeros(3) if self.shear_source is None else self.shear_source(state.t)
+            self.programme.observe(state.t, np.concatenate([sigma, shear]))
         if self._filtered is None:
             self._filtered = (axial, mean)
         w = 1.0 / STRESS_FILTER_INCREMENTS

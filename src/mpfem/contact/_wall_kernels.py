@@ -50,14 +50,9 @@ def _stick_slip(ft, i, ki, dux, duy, duz, nx, ny, nz, limit):
     return tx, ty, tz, d
 
 
-@nb.njit(cache=True)
-def wall_frictionless(cand, nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out, near, reach):
-    """Add penalty forces of the wall's nodes nodes[cand[q]] (``cand`` increasing indices: every
-    node, or those near the wall, ``contact.walls``); mark near[i] the nodes with a gap <= reach
-    (mm; the wall's reach). Return (reaction on the wall Fx, Fy, Fz, stored energy, most
-    negative gap of these nodes, number of nodes newly marked near). The sums run in node
-    order, so a candidate list holding every node with a gap below the reach gives the bits
-    of the full loop."""
+@nb.njit(cache=True, inline="always")
+def _frictionless_pass(cand, nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out, near, reach):
+    """The loop of ``wall_frictionless`` (its docstring), shared with ``walls_frictionless``."""
     rx = 0.0
     ry = 0.0
     rz = 0.0
@@ -84,6 +79,53 @@ def wall_frictionless(cand, nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out,
             rz -= f * nz
             energy += 0.5 * k[i] * g * g
     return rx, ry, rz, energy, gmin, grown
+
+
+@nb.njit(cache=True)
+def wall_frictionless(cand, nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out, near, reach):
+    """Add penalty forces of the wall's nodes nodes[cand[q]] (``cand`` increasing indices: every
+    node, or those near the wall, ``contact.walls``); mark near[i] the nodes with a gap <= reach
+    (mm; the wall's reach). Return (reaction on the wall Fx, Fy, Fz, stored energy, most
+    negative gap of these nodes, number of nodes newly marked near). The sums run in node
+    order, so a candidate list holding every node with a gap below the reach gives the bits
+    of the full loop."""
+    return _frictionless_pass(cand, nodes, x, px, py, pz, nx, ny, nz, k, force, gap_out, near, reach)
+
+
+@nb.njit(cache=True)
+def walls_frictionless(cand, cand_ptr, which, nodes, x, point0, disp, normal, k, reach, force, gap_out, near, out):
+    """``wall_frictionless`` of several walls over the same ``nodes``, in one call: for each
+    position j, wall w = which[j] (a row of the (W, ...) arrays) over its candidates
+    cand[cand_ptr[j]:cand_ptr[j + 1]], its plane through point0[w] + disp[w] (mm) with unit
+    normal normal[w], springs k[w] (N/mm), gaps gap_out[w], reach set near[w] and reach
+    reach[w] (mm). The walls run in the order of ``which``, each adding to ``force`` as its own
+    call would, so the forces have the bits of the calls one after another. Row w of ``out``
+    (W, 6) gets (Fx, Fy, Fz, energy, most negative gap, nodes newly near) of wall w."""
+    for j in range(which.shape[0]):
+        w = which[j]
+        rx, ry, rz, energy, gmin, grown = _frictionless_pass(
+            cand[cand_ptr[j]:cand_ptr[j + 1]], nodes, x, point0[w, 0] + disp[w, 0], point0[w, 1] + disp[w, 1],
+            point0[w, 2] + disp[w, 2], normal[w, 0], normal[w, 1], normal[w, 2], k[w], force, gap_out[w], near[w],
+            reach[w])
+        out[w, 0] = rx
+        out[w, 1] = ry
+        out[w, 2] = rz
+        out[w, 3] = energy
+        out[w, 4] = gmin
+        out[w, 5] = grown
+
+
+@nb.njit(cache=True)
+def add_skin_springs(cand, nodes, k, gap, skin, k_row, k_wall):
+    """k_row[nodes[i]] += k[i] and k_wall[nodes[i]] += k[i] for i = cand[q] whose gap (mm) is
+    below ``skin`` (mm): a wall's springs on the nodes touching or about to touch it
+    (``solver.contact_mass``), over the nodes its last apply looped over."""
+    for q in range(cand.shape[0]):
+        i = cand[q]
+        if gap[i] < skin:
+            a = nodes[i]
+            k_row[a] += k[i]
+            k_wall[a] += k[i]
 
 
 @nb.njit(cache=True)

@@ -179,14 +179,33 @@ class _ReachSprings(_NodeSprings):
         self.near = gap0 <= self.reach
         self._within = np.zeros(self.nodes.size, dtype=bool)
         self._grown = True
+        self._springs = None  # penalty_springs' k, made again when the reach set grew
+        self._every = np.arange(self.nodes.size, dtype=np.int64)
+        self._looped = self._every  # the nodes (indices into ``nodes``) the last apply looped over
 
     def stable_dt(self, model) -> float:
         return model.penalty_stable_increment(*self.penalty_springs(model))
 
     def penalty_springs(self, model) -> tuple[np.ndarray, np.ndarray]:
         """(nodes, k): every node of the wall, with the springs of the nodes not yet within reach
-        of the wall set to zero."""
-        return self.nodes, np.where(self.near, self.k, 0.0)
+        of the wall set to zero (kept between calls until the reach set grows; do not write to it)."""
+        if self._springs is None:
+            self._springs = np.where(self.near, self.k, 0.0)
+        return self.nodes, self._springs
+
+    def add_skin_springs(self, skin: float, k_row: np.ndarray, k_wall: np.ndarray) -> None:
+        """k_row and k_wall (N/mm per model node) += the springs of ``penalty_springs`` on the
+        nodes whose gap of the last apply is below ``skin`` (mm), for ``solver.contact_mass``.
+        With a skin within the reach only the nodes that apply looped over are visited: a node
+        left out has a gap above the reach (``RigidWall._candidates``), so the sums are those of
+        the loop over every node."""
+        looped = self._looped if skin <= self.reach else self._every
+        wall_kernels.add_skin_springs(looped, self.nodes, self.penalty_springs(None)[1], self.gap, float(skin),
+                                      k_row, k_wall)
+
+    def restore_state(self, saved: dict) -> None:
+        super().restore_state(saved)
+        self._springs = None  # the reach set came from the checkpoint
 
     def springs_changed(self) -> bool:
         """True (once) when more nodes came within reach of the wall: the solver then recomputes
@@ -200,6 +219,7 @@ class _ReachSprings(_NodeSprings):
         if np.any(self._within > self.near):
             self.near |= self._within
             self._grown = True
+            self._springs = None
 
 
 class NodeMotion:
@@ -209,7 +229,12 @@ class NodeMotion:
 
     ``epoch`` counts the references; a wall whose list is older than the reference lists its
     near nodes again. Rebuilt with the walls (not checkpointed: a resumed run starts a new
-    reference, and the walls then list their nodes again, which changes no force)."""
+    reference, and the walls then list their nodes again, which changes no force).
+
+    The frictionless walls that share it are evaluated together (``_WallGroup``: one kernel
+    call per increment, when the first of them applies): they must be applied one after
+    another, each once per increment, in the order they were bound, as the Simulation applies
+    the consecutive walls of a compaction cell."""
 
     def __init__(self):
         self.nodes: np.ndarray | None = None
@@ -218,6 +243,21 @@ class NodeMotion:
         self._at = None  # (step, t) of the cached displacement
         self._moved = 0.0
         self._reset_at = None
+        self.walls: list = []  # the frictionless walls that share it, in the order they were bound
+        self._group: _WallGroup | None = None  # their joint evaluation, made at the first apply
+
+    def join(self, wall) -> None:
+        """Evaluate ``wall`` with the others that share this tracker (a wall bound again keeps its place)."""
+        if not any(w is wall for w in self.walls):
+            self.walls.append(wall)
+        self._group = None
+
+    def apply(self, wall, state) -> None:
+        """``wall.apply`` for a wall that joined: its forces, with those of the walls after it
+        when it is the first (``_WallGroup``)."""
+        if self._group is None:
+            self._group = _WallGroup(self)
+        self._group.apply(wall, state)
 
     def attach(self, nodes: np.ndarray) -> bool:
         """Share the tracker over ``nodes``: True if they are the node set it follows (or the first)."""
@@ -243,6 +283,80 @@ class NodeMotion:
         self.epoch += 1
         self._reset_at = self._at = key
         self._moved = 0.0
+
+
+class _WallGroup:
+    """The frictionless walls that share a ``NodeMotion``, evaluated in one kernel call
+    (``_wall_kernels.walls_frictionless``) when the first of them applies: each wall's plane,
+    candidate list and bookkeeping as its own apply makes them, the forces added wall after wall
+    in the same order, so every force, reaction, energy, gap and reach set has the bits of the
+    walls applied one by one. The others' applies that follow take their results. A wall
+    applied again before the first (a second call in the same increment, out of order) is
+    evaluated alone.
+
+    The walls' ``gap`` and ``near`` become rows of the group's (W, n) arrays (views: a
+    checkpoint restores into them; a restore that replaces them makes the group again)."""
+
+    def __init__(self, motion: NodeMotion):
+        walls = self.walls = list(motion.walls)
+        self.motion = motion
+        self.gap = np.stack([w.gap for w in walls])
+        self.near = np.stack([w.near for w in walls])
+        for j, w in enumerate(walls):
+            w.gap, w.near, w._slot = self.gap[j], self.near[j], j
+        self.k = np.stack([w.k for w in walls])
+        self.point0 = np.stack([w.point0 for w in walls])
+        self.disp = np.zeros((len(walls), 3))  # the walls' displacements (mm) at this increment
+        self.normal = np.stack([w.normal for w in walls])
+        self.reach = np.array([w.reach for w in walls])
+        self.out = np.zeros((len(walls), 6))
+        self.every = np.arange(len(walls), dtype=np.int64)
+        self._pending = [False] * len(walls)  # evaluated with the first wall, not yet applied
+        self._lists: list = [None] * len(walls)  # the candidate lists of ``_cand``
+        self._cand = self._ptr = None
+
+    def apply(self, wall, state) -> None:
+        j = wall._slot
+        if self._pending[j]:
+            self._pending[j] = False
+            return
+        if j == 0:
+            self._evaluate(self.every, state)
+            for i in range(1, len(self.walls)):
+                self._pending[i] = True
+        else:
+            self._evaluate(np.array([j], dtype=np.int64), state)
+
+    def _evaluate(self, which: np.ndarray, state) -> None:
+        walls, t = self.walls, state.t
+        disps, lists = [], []
+        for j in which.tolist():
+            w = walls[j]
+            disp = None
+            if w._fixed:
+                q = w._point_floats
+            else:
+                disp = w.motion.displacement(t)
+                self.disp[j] = disp
+                d = disp.tolist()
+                q = (w._point0_floats[0] + d[0], w._point0_floats[1] + d[1], w._point0_floats[2] + d[2])
+            disps.append(disp)
+            lists.append(w._candidates(state, q))
+        if which.size == len(walls):
+            if any(a is not b for a, b in zip(lists, self._lists)):
+                self._cand = np.concatenate(lists)
+                self._ptr = np.cumsum([0] + [c.size for c in lists])
+                self._lists = lists
+            cand, ptr = self._cand, self._ptr
+        else:
+            cand, ptr = lists[0], np.array([0, lists[0].size])
+        wall_kernels.walls_frictionless(cand, ptr, which, walls[0].nodes, state.x, self.point0, self.disp, self.normal,
+                                        self.k, self.reach, state.force, self.gap, self.near, self.out)
+        rows = self.out.tolist()
+        for j, disp, looped in zip(which.tolist(), disps, lists):
+            w = walls[j]
+            w._looped = looped
+            w._finish(disp, *rows[j])
 
 
 class RigidWall(_ReachSprings, CheckpointedTerm):
@@ -313,10 +427,16 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
             self.cap = shear_cap(model, self.nodes, self.tau_max)
         self._start_reach(model, (model.geometry.X[self.nodes] - self.point0) @ self.normal)
         self._normal_floats = tuple(float(c) for c in self.normal)
-        self._every = np.arange(self.nodes.size, dtype=np.int64)
+        self._point0_floats = tuple(float(c) for c in self.point0)
+        m = self.motion
+        #: a wall that never moves: its plane's point (the sums point0 + 0 of a moving wall) is kept
+        self._fixed = isinstance(m, WallMotion) and m.velocity is None and m.direction is None
+        self._point_floats = tuple(float(c) for c in self.point0 + m.displacement(0.0)) if self._fixed else None
         self._near_nodes = self._every
         shared = self.node_motion is not None and self.friction == 0 and self.node_motion.attach(self.nodes)
         self._motion = self.node_motion if shared else None
+        if shared:
+            self.node_motion.join(self)
         self._band = WALL_NEAR_BAND_EDGES * self.reach / WALL_SPRING_REACH_EDGES
         self._listed = (-1, 0.0, (0.0, 0.0, 0.0))  # (epoch, displacement then, wall point then)
         self._relist = False
@@ -341,10 +461,9 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
         while the list holds, i.e. while the nodes' displacement since the reference (now and
         at the listing) plus the wall's own travel since the listing stays within half the band
         (a node left out had a gap above reach + band, so it is still beyond the reach); every
-        node otherwise (a new list is made from this apply's gaps)."""
+        node otherwise (a new list is made from this apply's gaps). For a wall sharing a
+        ``NodeMotion`` (``_WallGroup``); the others loop over every node."""
         motion = self._motion
-        if motion is None:
-            return self._every
         epoch, moved_then, p_then = self._listed
         if epoch == motion.epoch:
             nx, ny, nz = self._normal_floats
@@ -359,9 +478,13 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
         return self._every
 
     def apply(self, model, state) -> None:
+        if self._motion is not None:  # with the walls that share its NodeMotion, in one kernel call
+            self._motion.apply(self, state)
+            return
         disp = self.motion.displacement(state.t)
         p = self.point0 + disp
         n = self.normal
+        grown = 0
         if self.friction > 0:
             dp = disp - self._disp_prev
             rx, ry, rz, energy, dissipated, gmin = wall_kernels.wall_coulomb(
@@ -371,24 +494,37 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
             self._track_reach()
         else:  # the reach is tracked in the kernel; the plane's point in floats (the same sums)
             nx, ny, nz = self._normal_floats
-            q = (float(p[0]), float(p[1]), float(p[2]))
             rx, ry, rz, energy, gmin, grown = wall_kernels.wall_frictionless(
-                self._candidates(state, q), self.nodes, state.x, q[0], q[1], q[2], nx, ny, nz,
+                self._every, self.nodes, state.x, float(p[0]), float(p[1]), float(p[2]), nx, ny, nz,
                 self.k, state.force, self.gap, self.near, self.reach)
-            self._grown = self._grown or grown > 0
-            if self._relist:  # the nodes near the wall, from this apply's gaps of every node
-                self._near_nodes = np.flatnonzero(self.gap <= self.reach + self._band)
-                self._relist = False
-        reaction = np.array([rx, ry, rz])
+        self._finish(disp, rx, ry, rz, energy, gmin, grown)
+
+    def _finish(self, disp, rx: float, ry: float, rz: float, energy: float, gmin: float, grown: float) -> None:
+        """After the kernel: the reach set, the near list (when due), the reaction, the work over
+        the wall's displacement ``disp`` since the last apply (mm; None for a wall that never
+        moves), the energy and the deepest gap."""
+        if grown > 0:
+            self._grown = True
+            self._springs = None
+        if self._relist:  # the nodes near the wall, from this apply's gaps of every node
+            self._near_nodes = np.flatnonzero(self.gap <= self.reach + self._band)
+            self._relist = False
+        reaction = np.array((rx, ry, rz))
         # work on the body: force on the body is -reaction; trapezoid over the wall increment (a
         # wall that has not moved since the last apply does no work: skipped, the same sum)
-        step = disp - self._disp_prev
-        if step.any():
-            self._work += float(np.dot(-0.5 * (self._reaction + reaction), step))
+        if disp is not None:
+            if disp.tolist() != self._disp_prev.tolist():
+                step = disp - self._disp_prev
+                self._work += float(np.dot(-0.5 * (self._reaction + reaction), step))
+            self._disp_prev = disp
         self._reaction = reaction
-        self._disp_prev = disp
         self._E = energy
         self._gap_min = min(self._gap_min, gmin)
+
+    def restore_state(self, saved: dict) -> None:
+        super().restore_state(saved)
+        if self._motion is not None:  # the walls' rows are made again from the restored arrays
+            self._motion._group = None
 
     def energies(self) -> dict[str, float]:
         return {"ALLWK": self._work, "ALLCE": self._E, "ALLFD": self._FD}

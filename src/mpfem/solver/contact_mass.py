@@ -189,6 +189,10 @@ class ContactMassScaling(CheckpointedTerm):
     def apply(self, model, state) -> None:
         k_row = self.k_row
         for term in self.terms:
+            skin_springs = getattr(term, "add_skin_springs", None)
+            if skin_springs is not None:  # a plane or cylinder wall: the add_near_springs pair below, over its looped nodes
+                skin_springs(self.skin, k_row, self.k_wall)
+                continue
             nodes, k = term.penalty_springs(model)
             gap = getattr(term, "gap", None)
             if gap is not None and gap.shape == nodes.shape:  # a wall: its springs within the skin
