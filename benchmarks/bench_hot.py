@@ -83,7 +83,9 @@ WHOLE_STEP_ROUNDS = 5
 
 
 def _wrap(owner, name: str, timers: dict, key: str | None = None) -> None:
-    fn = getattr(owner, name)
+    fn = getattr(owner, name, None)
+    if fn is None:  # a piece this version does not have (the profile runs on older code too)
+        return
     key = key or name
 
     def timed(*a, **k):
@@ -122,12 +124,14 @@ def profile(threads: int, max_steps: int) -> dict:
     import mpfem.contact._kernels as contact_kernels
     import mpfem.contact._wall_kernels as wall_kernels
     import mpfem.solver._kernels as solver_kernels
+    import mpfem.solver.contact_mass as contact_mass
     import mpfem.solver.simulation as simulation
     import mpfem.solver.terms as terms
     from mpfem.compaction.programme import ProgrammeControl
     from mpfem.contact.penalty import ParticleContact
     from mpfem.contact.search import BroadPhase
     from mpfem.contact.walls import RigidWall
+    from mpfem.solver.contact_mass import ContactMassScaling
 
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     timers: dict = {}
@@ -139,6 +143,11 @@ def profile(threads: int, max_steps: int) -> dict:
     _wrap(contact_kernels, "pair_forces", timers)
     _wrap(contact_kernels, "scatter", timers)
     _wrap(wall_kernels, "wall_frictionless", timers, "walls_kernel")
+    _wrap(wall_kernels, "walls_frictionless", timers, "walls_kernel")
+    _wrap(wall_kernels, "add_skin_springs", timers, "walls_skin_springs")
+    _wrap(contact_mass, "add_near_springs", timers, "walls_skin_springs")  # what add_skin_springs replaced
+    _wrap(ContactMassScaling, "apply", timers, "contact_mass_apply")
+    _wrap(simulation.Simulation, "_steps", timers, "loop")
     _wrap(BroadPhase, "update", timers, "broad_phase_update")
     _wrap(BroadPhase, "build", timers, "broad_phase_build")
     _wrap(RigidWall, "apply", timers, "walls_apply")

@@ -1,16 +1,23 @@
 """Walls over the nodes near them (``contact.walls.NodeMotion``) against the loop over every node.
 
 Reference (another code path): the same walls without a shared ``NodeMotion`` loop over every
-surface node at every apply. Six walls of a box cell, the body's nodes moved by random
-increments and the moving walls advancing, so that nodes enter and leave the walls' bands and
-the near lists are made again many times: the forces, reactions, energies, deepest gaps and
-reach sets must have the same bits (the near list holds every node with a gap below the reach,
-and the sums run in node order), and the history's solid volume kernel must give numpy's volume.
+surface node at every apply, one kernel call per wall (``wall_frictionless``), while the walls
+that share a ``NodeMotion`` are evaluated together in one call (``walls_frictionless``, the
+``_WallGroup``). Six walls of a box cell, the body's nodes moved by random increments and the
+moving walls advancing, so that nodes enter and leave the walls' bands and the near lists are
+made again many times: the forces, reactions, energies, deepest gaps and reach sets must have
+the same bits (the near list holds every node with a gap below the reach, and the sums run in
+node order), and the history's solid volume kernel must give numpy's volume. The same holds
+when a grouped wall is applied a second time in an increment (it is then evaluated alone), for
+the springs the walls hand contact-aware mass scaling (``add_skin_springs`` over the looped
+nodes against ``add_near_springs`` over every node), and across a checkpoint restored into
+fresh walls.
 """
 
 import numpy as np
 
 from mpfem.contact.walls import NodeMotion, RigidWall, WallMotion
+from mpfem.solver.contact_mass import add_near_springs
 from mpfem.material.base import Elastic
 from mpfem.mesh.primitives import box
 from mpfem.solver import _kernels as solver_kernels
@@ -74,6 +81,55 @@ def test_walls_over_their_near_nodes_give_the_bits_of_the_loop_over_every_node()
     for w in near:
         assert 0 < w._near_nodes.size < 0.5 * w.nodes.size, w.name
     assert near[0]._motion.epoch > 3
+
+
+#: contact-aware mass scaling's skin (mm), well within the walls' reach (one median edge, 1/6 mm)
+SKIN = 0.05
+#: a checkpoint is taken and restored into fresh walls at this step
+RESTORE_AT = 150
+
+
+def test_grouped_walls_applied_again_skin_springs_and_restore_keep_the_bits():
+    mesh = box((EDGE, EDGE, EDGE), (DIVISIONS,) * 3)
+    model = build_model([PartInput("cube", mesh, Elastic(1000.0, 0.3, 1e-9))])
+    near, every = _walls(NodeMotion()), _walls(None)
+    for w in near + every:
+        w.bind(model)
+    rng = np.random.default_rng(11)
+    x = model.geometry.X.copy()
+    a, b = _State(x.copy()), _State(x.copy())
+    for step in range(STEPS):
+        x += rng.normal(scale=JITTER, size=x.shape)
+        for s in (a, b):
+            s.x[:] = x
+            s.force[:] = 0.0
+            s.t = step / STEPS
+            s.step = step
+        twice = int(rng.integers(len(near)))  # this wall is applied a second time (evaluated alone)
+        for j, (wn, we) in enumerate(zip(near, every)):
+            for _ in range(2 if j == twice else 1):
+                wn.apply(model, a)
+                we.apply(model, b)
+        assert np.array_equal(a.force, b.force), step
+        k_row = [np.zeros(model.n_nodes) for _ in range(4)]
+        for wn, we in zip(near, every):
+            assert np.array_equal(wn.reaction, we.reaction) and wn._work == we._work, (step, wn.name)
+            wn.add_skin_springs(SKIN, k_row[0], k_row[1])
+            nodes, k = we.penalty_springs(model)
+            add_near_springs(nodes, k, we.gap, SKIN, k_row[2])
+            add_near_springs(nodes, k, we.gap, SKIN, k_row[3])
+        assert all(np.array_equal(k_row[i], k_row[i + 2]) for i in (0, 1)), step
+        if step == RESTORE_AT:  # the grouped walls' state into fresh walls, bound and applied once
+            saved = [w.checkpoint_state() for w in near]
+            near = _walls(NodeMotion())
+            scratch = _State(x.copy())
+            for w, state in zip(near, saved):
+                w.bind(model)
+            for w, state in zip(near, saved):
+                w.apply(model, scratch)
+            for w, state in zip(near, saved):
+                w.restore_state(state)
+    assert np.any(k_row[0] > 0)  # the skin held springs at the end
 
 
 def test_solid_volume_kernel_gives_numpys_volumes():

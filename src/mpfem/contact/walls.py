@@ -290,9 +290,9 @@ class _WallGroup:
     (``_wall_kernels.walls_frictionless``) when the first of them applies: each wall's plane,
     candidate list and bookkeeping as its own apply makes them, the forces added wall after wall
     in the same order, so every force, reaction, energy, gap and reach set has the bits of the
-    walls applied one by one. The others' applies that follow take their results. A wall
-    applied again before the first (a second call in the same increment, out of order) is
-    evaluated alone.
+    walls applied one by one. The others' applies that follow in the same increment (step, t)
+    take their results; a wall applied again, or in an increment the first has not evaluated,
+    is evaluated alone.
 
     The walls' ``gap`` and ``near`` become rows of the group's (W, n) arrays (views: a
     checkpoint restores into them; a restore that replaces them makes the group again)."""
@@ -311,19 +311,20 @@ class _WallGroup:
         self.reach = np.array([w.reach for w in walls])
         self.out = np.zeros((len(walls), 6))
         self.every = np.arange(len(walls), dtype=np.int64)
-        self._pending = [False] * len(walls)  # evaluated with the first wall, not yet applied
+        self._pending = [None] * len(walls)  # (step, t) evaluated with the first wall, not yet applied
+        self._evaluated = None  # (step, t) of the last evaluation of every wall
         self._lists: list = [None] * len(walls)  # the candidate lists of ``_cand``
         self._cand = self._ptr = None
 
     def apply(self, wall, state) -> None:
-        j = wall._slot
-        if self._pending[j]:
-            self._pending[j] = False
+        j, key = wall._slot, (state.step, state.t)
+        if self._pending[j] == key:
+            self._pending[j] = None
             return
-        if j == 0:
+        if j == 0 and self._evaluated != key:
             self._evaluate(self.every, state)
-            for i in range(1, len(self.walls)):
-                self._pending[i] = True
+            self._pending[1:] = [key] * (len(self.walls) - 1)
+            self._evaluated = key
         else:
             self._evaluate(np.array([j], dtype=np.int64), state)
 
