@@ -513,10 +513,19 @@ class ProgrammeMotion:
         self.axis = int(axis)
         self.length0 = float(length0)
         self.programme = programme
+        self._last = None  # (value, read-only array) of the last displacement
 
     def displacement(self, t: float) -> np.ndarray:
+        """(3,) mm, read-only: the same array as the last call while the value stays the same
+        (a wall whose strain does not change, e.g. the side walls of a closed die)."""
+        value = self.length0 * math.expm1(float(self.programme.strain(t)[self.axis]))
+        last = self._last
+        if last is not None and last[0] == value and math.copysign(1.0, value) == math.copysign(1.0, last[0]):
+            return last[1]
         d = np.zeros(3)
-        d[self.axis] = self.length0 * math.expm1(float(self.programme.strain(t)[self.axis]))
+        d[self.axis] = value
+        d.flags.writeable = False
+        self._last = (value, d)
         return d
 
     def peak_velocity(self) -> np.ndarray:
@@ -562,16 +571,18 @@ class ProgrammeControl:
 
     def stresses(self, t: float) -> tuple[float, float, np.ndarray]:
         """(axial, mean, per-axis) Cauchy stress of the cell (MPa, compressive positive) now."""
-        L = self.edge_lengths(t)
-        sigma = np.zeros(3)
         if self.stress_source is not None:
             sigma = np.asarray(self.stress_source(t), dtype=np.float64)
             return float(sigma[self.programme.axial_axis]), float(sigma.mean()), sigma
+        # in Python floats: the operations of the numpy expressions, in their order (the mean of
+        # three is numpy's ((s0 + s1) + s2) / 3), without a numpy call per operation
+        L = self.edge_lengths(t).tolist()
+        s = [0.0, 0.0, 0.0]
         for i in range(3):
             lo, hi = self.walls[2 * i], self.walls[2 * i + 1]
-            force = 0.5 * (_reaction(hi)[i] - _reaction(lo)[i])
-            sigma[i] = force / (L[(i + 1) % 3] * L[(i + 2) % 3])
-        return float(sigma[self.programme.axial_axis]), float(sigma.mean()), sigma
+            force = 0.5 * (float(_reaction(hi)[i]) - float(_reaction(lo)[i]))
+            s[i] = force / (L[(i + 1) % 3] * L[(i + 2) % 3])
+        return s[self.programme.axial_axis], (s[0] + s[1] + s[2]) / 3.0, np.array(s)
 
     def edge_lengths(self, t: float) -> np.ndarray:
         """(3,) the cell's edge lengths (mm) at time t, read-only (kept while the strain is)."""

@@ -338,9 +338,12 @@ class _WallGroup:
                 q = w._point_floats
             else:
                 disp = w.motion.displacement(t)
-                self.disp[j] = disp
-                d = disp.tolist()
-                q = (w._point0_floats[0] + d[0], w._point0_floats[1] + d[1], w._point0_floats[2] + d[2])
+                if disp is not w._disp_prev or w._point_now is None:  # else: the plane of the last apply
+                    self.disp[j] = disp
+                    d = disp.tolist()
+                    w._point_now = (w._point0_floats[0] + d[0], w._point0_floats[1] + d[1],
+                                    w._point0_floats[2] + d[2])
+                q = w._point_now
             disps.append(disp)
             lists.append(w._candidates(state, q))
         if which.size == len(walls):
@@ -433,6 +436,7 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
         #: a wall that never moves: its plane's point (the sums point0 + 0 of a moving wall) is kept
         self._fixed = isinstance(m, WallMotion) and m.velocity is None and m.direction is None
         self._point_floats = tuple(float(c) for c in self.point0 + m.displacement(0.0)) if self._fixed else None
+        self._point_now = None  # a moving wall's plane point at its last apply in a _WallGroup (floats)
         self._near_nodes = self._every
         shared = self.node_motion is not None and self.friction == 0 and self.node_motion.attach(self.nodes)
         self._motion = self.node_motion if shared else None
@@ -513,7 +517,7 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
         reaction = np.array((rx, ry, rz))
         # work on the body: force on the body is -reaction; trapezoid over the wall increment (a
         # wall that has not moved since the last apply does no work: skipped, the same sum)
-        if disp is not None:
+        if disp is not None and disp is not self._disp_prev:  # the same array: the same displacement
             if disp.tolist() != self._disp_prev.tolist():
                 step = disp - self._disp_prev
                 self._work += float(np.dot(-0.5 * (self._reaction + reaction), step))
@@ -523,7 +527,9 @@ class RigidWall(_ReachSprings, CheckpointedTerm):
         self._gap_min = min(self._gap_min, gmin)
 
     def restore_state(self, saved: dict) -> None:
+        self._disp_prev = np.array(self._disp_prev)  # a motion's read-only array: restored into a copy
         super().restore_state(saved)
+        self._point_now = None
         if self._motion is not None:  # the walls' rows are made again from the restored arrays
             self._motion._group = None
 

@@ -1,4 +1,4 @@
-"""Per-particle measures of a multi-particle state (pure numpy on plain arrays).
+"""Per-particle measures of a multi-particle state (numpy and two numba passes on plain arrays).
 
 Everything goes in as arrays, so the same functions serve mpfem's own runs and other codes'
 output (element tables exported from Abaqus or LS-DYNA):
@@ -23,6 +23,8 @@ elements; in static equilibrium it equals the average-stress theorem's boundary 
 from __future__ import annotations
 
 import numpy as np
+
+from mpfem.post._kernels import particle_sums, triangle_area_sums
 
 #: Quantities of ``particle_measures`` and ``contact_measures`` written per history row
 #: (/history/particles/<name>, docs/hdf5.md) and their units.
@@ -62,20 +64,34 @@ def particle_measures(x: np.ndarray, tets: np.ndarray, elem_part: np.ndarray, n_
     the tets fill). ``element_volume``: the (m,) deformed tet volumes if already known.
     """
     v = element_volumes(x, tets) if element_volume is None else element_volume
-    vol = np.bincount(elem_part, weights=v, minlength=n_parts)
+    # one pass (post._kernels.particle_sums) with the bits of the numpy sums it replaced:
+    # np.bincount(elem_part, weights=v * w) of the element centroids x[tets].mean(axis=1) (the
+    # corners summed in order), the stresses and eqps (tests/post/test_particle_kernels.py)
+    P = _bins(elem_part, n_parts)
+    vol, centroid, stress_sum, eqps_sum = np.empty(P), np.empty((P, 3)), np.empty((P, 6)), np.empty(P)
+    particle_sums(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(tets), np.ascontiguousarray(elem_part),
+                  np.ascontiguousarray(v, dtype=np.float64),
+                  _EMPTY_STRESS if stress is None else np.ascontiguousarray(stress, dtype=np.float64),
+                  _EMPTY if eqps is None else np.ascontiguousarray(eqps, dtype=np.float64),
+                  vol, centroid, stress_sum, eqps_sum)
     safe = np.where(vol > 0, vol, 1.0)
-    # element centroids: the bits of x[tets].mean(axis=1) (the same sums in the same order) in a third of its time
-    c = (x[tets[:, 0]] + x[tets[:, 1]] + x[tets[:, 2]] + x[tets[:, 3]]) / 4.0
-    centroid = np.stack([np.bincount(elem_part, weights=v * c[:, i], minlength=n_parts) for i in range(3)],
-                        axis=1) / safe[:, None]
-    out = {"centroid": centroid, "volume": vol}
+    out = {"centroid": centroid / safe[:, None], "volume": vol}
     if stress is not None:
-        avg = np.stack([np.bincount(elem_part, weights=v * stress[:, i], minlength=n_parts) for i in range(6)],
-                       axis=1) / safe[:, None]
+        avg = stress_sum / safe[:, None]
         out.update({"stress": avg, "mean_stress": mean_stress(avg), "von_mises": von_mises(avg)})
     if eqps is not None:
-        out["equivalent_plastic_strain"] = np.bincount(elem_part, weights=v * eqps, minlength=n_parts) / safe
+        out["equivalent_plastic_strain"] = eqps_sum / safe
     return out
+
+
+#: stand-ins for a missing ``stress`` or ``eqps`` (no rows: their sums are skipped)
+_EMPTY_STRESS = np.zeros((0, 6))
+_EMPTY = np.zeros(0)
+
+
+def _bins(part: np.ndarray, n_parts: int) -> int:
+    """How many bins np.bincount(part, minlength=n_parts) has."""
+    return max(int(n_parts), int(part.max()) + 1 if part.size else 0)
 
 
 def contact_measures(part_a: np.ndarray, part_b: np.ndarray, normal_force: np.ndarray, area: np.ndarray,
@@ -95,10 +111,13 @@ def contact_measures(part_a: np.ndarray, part_b: np.ndarray, normal_force: np.nd
 
 
 def surface_areas(x: np.ndarray, tris: np.ndarray, tri_part: np.ndarray, n_parts: int) -> np.ndarray:
-    """(P,) current surface area of each particle (mm^2) from its boundary triangles."""
-    p = x[tris]
-    a = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-    return np.bincount(tri_part, weights=a, minlength=n_parts)
+    """(P,) current surface area of each particle (mm^2) from its boundary triangles: one pass
+    (post._kernels.triangle_area_sums) with the bits of np.bincount(tri_part, weights=0.5 *
+    np.linalg.norm(np.cross(p1 - p0, p2 - p0), axis=1)) over the corners p = x[tris]."""
+    area = np.empty(_bins(tri_part, n_parts))
+    triangle_area_sums(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(tris),
+                       np.ascontiguousarray(tri_part), area)
+    return area
 
 
 def enclosed_volumes(x: np.ndarray, tris: np.ndarray, tri_part: np.ndarray, n_parts: int) -> np.ndarray:
