@@ -7,6 +7,7 @@ they replace.
     python benchmarks/bench_hot.py --crossover [--tets 300,600,1200,2537] [--particles 1,2,4] [--json]
     python benchmarks/bench_hot.py --whole-step-ab [--cube-tets 120000] [--threads-list 1,2] [--json]
     python benchmarks/bench_hot.py --digests OUT [--threads 1]
+    python benchmarks/bench_hot.py --cold [--at-step 1500] [--cold-steps 300] [--json]
 
 ``--profile``: the job as ``mpfem compact`` runs it (``CompactionTest``, the shipped defaults; all
 steps, or the first N), every piece of the step wrapped in a timer (wall clock and process CPU
@@ -50,6 +51,14 @@ element bound computed again, the serial element-bound scan), interleaved in one
 each of ``--threads``: all-in over element forces (wall and CPU), median and best of
 ``WHOLE_STEP_ROUNDS`` rounds.
 
+``--cold``: the default job run to ``--at-step``, then ``--cold-steps`` times: the element forces
+(which stream through the model's arrays and evict the caches, as in a run), then each serial
+piece of the step once, timed alone (CPU µs per step, mean): the walls' shared node-motion pass,
+the six walls' applies, the programme, contact-aware mass scaling, the springs-changed poll,
+the penalty increment and the element bound. In a hot loop these pieces read 3-10x cheaper than
+inside a run; after the element pass they cost what they cost in the job. The script runs on
+older code too (``PYTHONPATH`` to an export of main): the before/after of a change of the step.
+
 ``--digests OUT``: the default job (``--threads``) written to the folder OUT, and the SHA-1 of
 its final state (x, v, f_int), solver history, macro curve, compaction summary, solver summary
 (timings and the threading layer left out) and per-particle rows of compact.h5: the check that
@@ -67,6 +76,10 @@ import time
 
 import numpy as np
 
+#: ``--ab``'s step (past the default job's end: its final state) and ``--cold``'s (contact closed,
+#: a third of the way).
+AB_AT_STEP = 6000
+COLD_AT_STEP = 1500
 #: Interleaved rounds of the A/B timing (median).
 ROUNDS = 5
 #: Calls per round: (walls, penalty increment, history-row pieces, element forces).
@@ -407,6 +420,42 @@ def whole_step_ab(n_tets: int, threads: list[int]) -> dict:
 TIMING_KEYS = ("wall_s", "solver_wall_s", "elapsed_s", "cpu_s", "threading_layer")
 
 
+def cold(at_step: int, steps: int) -> dict:
+    """``--cold`` (module docstring)."""
+    from mpfem.solver import simulation
+
+    holder: dict = {}
+    _job(1, at_step, holder).run()
+    sim = holder["sim"]
+    state, model, terms = sim._loop.state, sim.model, sim.terms
+    walls = [t for t in terms if getattr(t, "kind", "") == "wall"]
+    control = next(t for t in terms if t.name == "programme")
+    mass = next((t for t in terms if t.name == "contact_mass"), None)
+    motion = walls[0]._motion
+
+    def moved():
+        motion._at = None  # the pass the first wall makes at each increment
+        motion.moved(state)
+
+    pieces = {"walls_node_motion_pass": moved, "six_walls_apply": lambda: [w.apply(model, state) for w in walls],
+              "programme_apply": lambda: control.apply(model, state),
+              "contact_mass_apply": (lambda: mass.apply(model, state)) if mass is not None else None,
+              "springs_changed": lambda: [getattr(t, "springs_changed", bool)() for t in terms],
+              "penalty_increment": lambda: simulation.penalty_increment(model, terms, sim._increment_cache,
+                                                                        sim.dt_safety, [True] * len(terms)),
+              "element_bound": lambda: sim.internal.stable_dt(state)}
+    pieces = {k: f for k, f in pieces.items() if f is not None}
+    cpu = dict.fromkeys(pieces, 0.0)
+    for _ in range(steps):
+        sim.internal.apply(model, state)
+        for k, f in pieces.items():
+            c0 = time.process_time()
+            f()
+            cpu[k] += time.process_time() - c0
+    return {"at_step": at_step, "steps": steps, "loadavg": list(os.getloadavg()),
+            "cpu_us_per_step": {k: 1e6 * v / steps for k, v in cpu.items()}}
+
+
 def digests(out_dir: str, threads: int) -> dict:
     """``--digests`` (module docstring)."""
     import hashlib
@@ -453,7 +502,7 @@ def main() -> None:
     ap.add_argument("--ab", action="store_true")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--steps", type=int, default=0, help="profile the first N steps only (0: the whole job)")
-    ap.add_argument("--at-step", type=int, default=6000)
+    ap.add_argument("--at-step", type=int, default=None, help="--ab: 6000 (the whole job), --cold: COLD_AT_STEP")
     ap.add_argument("--ab-threads", type=int, default=1, help="--ab: threads of the timed comparison")
     ap.add_argument("--crossover", action="store_true")
     ap.add_argument("--tets", default="300,600,1200,2537", help="--crossover: gmsh cube sizes")
@@ -462,9 +511,13 @@ def main() -> None:
     ap.add_argument("--whole-step-ab", action="store_true")
     ap.add_argument("--threads-list", default="1,2", help="--whole-step-ab: thread counts")
     ap.add_argument("--cube-tets", type=int, default=120_000, help="--whole-step-ab: tets asked of gmsh")
+    ap.add_argument("--cold", action="store_true")
+    ap.add_argument("--cold-steps", type=int, default=300)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     out = {}
+    if args.cold:
+        out["cold"] = cold(args.at_step or COLD_AT_STEP, args.cold_steps)
     if args.crossover:
         out["crossover"] = crossover([int(v) for v in args.tets.split(",") if v],
                                      [int(v) for v in args.particles.split(",") if v])
@@ -472,10 +525,10 @@ def main() -> None:
         out["digests"] = digests(args.digests, args.threads)
     if args.whole_step_ab:
         out["whole_step_ab"] = whole_step_ab(args.cube_tets, [int(v) for v in args.threads_list.split(",")])
-    if args.profile or not (args.ab or args.crossover or args.whole_step_ab or args.digests):
+    if args.profile or not (args.ab or args.crossover or args.whole_step_ab or args.digests or args.cold):
         out["profile"] = profile(args.threads, args.steps)
     if args.ab:
-        out["ab"] = ab(args.at_step, args.ab_threads)
+        out["ab"] = ab(args.at_step or AB_AT_STEP, args.ab_threads)
     if args.json:
         print(json.dumps(out, indent=1, default=float))
         return
@@ -497,6 +550,12 @@ def main() -> None:
                   f"{r['same_bits']}, load {r['loadavg']}")
     if "digests" in out:
         print(json.dumps(out["digests"], indent=1))
+    if "cold" in out:
+        c = out["cold"]
+        print(f"at step {c['at_step']}, after the element forces, CPU us per step (mean of {c['steps']}), "
+              f"load {c['loadavg']}:")
+        for k, v in c["cpu_us_per_step"].items():
+            print(f"  {k:24s} {v:8.1f}")
     if "whole_step_ab" in out:
         w = out["whole_step_ab"]
         for t, r in w["threads"].items():

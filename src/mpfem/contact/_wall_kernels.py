@@ -116,6 +116,22 @@ def walls_frictionless(cand, cand_ptr, which, nodes, x, point0, disp, normal, k,
 
 
 @nb.njit(cache=True)
+def walls_skin_springs(cand, cand_ptr, nodes, k, near, gap, skin, k_row, k_wall):
+    """``add_skin_springs`` of the walls w = 0, 1, ... of a ``walls_frictionless`` group, one
+    after another (the additions of the calls in that order): wall w's springs k[w] where
+    near[w] (0 elsewhere, its ``penalty_springs``) over cand[cand_ptr[w]:cand_ptr[w + 1]], gaps
+    gap[w]."""
+    for w in range(cand_ptr.shape[0] - 1):
+        for q in range(cand_ptr[w], cand_ptr[w + 1]):
+            i = cand[q]
+            if gap[w, i] < skin:
+                a = nodes[i]
+                kw = k[w, i] if near[w, i] else 0.0
+                k_row[a] += kw
+                k_wall[a] += kw
+
+
+@nb.njit(cache=True)
 def add_skin_springs(cand, nodes, k, gap, skin, k_row, k_wall):
     """k_row[nodes[i]] += k[i] and k_wall[nodes[i]] += k[i] for i = cand[q] whose gap (mm) is
     below ``skin`` (mm): a wall's springs on the nodes touching or about to touch it

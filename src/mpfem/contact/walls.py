@@ -199,6 +199,9 @@ class _ReachSprings(_NodeSprings):
         With a skin within the reach only the nodes that apply looped over are visited: a node
         left out has a gap above the reach (``RigidWall._candidates``), so the sums are those of
         the loop over every node."""
+        motion = getattr(self, "_motion", None)
+        if motion is not None and motion._group is not None and motion._group.add_skin_springs(self, skin, k_row, k_wall):
+            return  # with the walls after it in its group, in one call
         looped = self._looped if skin <= self.reach else self._every
         wall_kernels.add_skin_springs(looped, self.nodes, self.penalty_springs(None)[1], self.gap, float(skin),
                                       k_row, k_wall)
@@ -313,6 +316,8 @@ class _WallGroup:
         self.every = np.arange(len(walls), dtype=np.int64)
         self._pending = [None] * len(walls)  # (step, t) evaluated with the first wall, not yet applied
         self._evaluated = None  # (step, t) of the last evaluation of every wall
+        self._skin_pending = [None] * len(walls)  # as _pending, for add_skin_springs
+        self._skin_done = None
         self._lists: list = [None] * len(walls)  # the candidate lists of ``_cand``
         self._cand = self._ptr = None
 
@@ -327,6 +332,24 @@ class _WallGroup:
             self._evaluated = key
         else:
             self._evaluate(np.array([j], dtype=np.int64), state)
+
+    def add_skin_springs(self, wall, skin: float, k_row: np.ndarray, k_wall: np.ndarray) -> bool:
+        """``wall.add_skin_springs``: True when done here (the first wall adds every wall's springs
+        in one call, ``walls_skin_springs``, while each wall's looped nodes are those of the last
+        joint evaluation and the skin is within every reach; the others' calls that follow with
+        the same arrays take it as done); False: the wall adds its own."""
+        j, key = wall._slot, (self._evaluated, id(k_row), id(k_wall), skin)
+        if self._skin_pending[j] == key:
+            self._skin_pending[j] = None
+            return True
+        if j != 0 or self._skin_done == key or not all(
+                w._looped is c and skin <= w.reach for w, c in zip(self.walls, self._lists)):
+            return False
+        wall_kernels.walls_skin_springs(self._cand, self._ptr, self.walls[0].nodes, self.k, self.near, self.gap,
+                                        float(skin), k_row, k_wall)
+        self._skin_pending[1:] = [key] * (len(self.walls) - 1)
+        self._skin_done = key
+        return True
 
     def _evaluate(self, which: np.ndarray, state) -> None:
         walls, t = self.walls, state.t
