@@ -266,12 +266,6 @@ PACKING_TRUE = ((0.0, 30.0), (0.05, 40.0), (0.15, 55.0), (0.3, 70.0), (0.6, 85.0
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="with the issue-15 defaults (selective mass scaling on) the fit stalls: 23 runs, "
-                   "rms 1.3 %, max 5.0 % > the 5 % acceptance, status failed; the same defaults without selective "
-                   "scaling (contact_mass_scaling false, target and forward) converge in 9 runs, rms 0.4 %, max 0.9 %, "
-                   "table within 3.8 %. With it every finite-difference step from the best point raised the misfit "
-                   "(rms 1.30 -> 1.44-3.22 %); that the history-grown contact masses make this 8-granule curve "
-                   "rough in the table is a hypothesis, not checked (docs/fit.md)")
 def test_recovers_a_five_row_table_from_an_mpfem_packing_curve():
     """Eight granules (the seeded packing of test_compaction), closed die 0.40 -> 0.65 with the
     compaction defaults and a known 5-row table: the fit from the shipped initial shape reaches

@@ -95,9 +95,6 @@ MIN_RATIO_LOG = 1e-3
 #: Default number of table rows and run budget.
 DEFAULT_ROWS = 5
 DEFAULT_MAX_RUNS = 40
-#: Density margin past the target's last point to which each run compacts, so the model curve
-#: covers the target (history rows are written every few steps).
-DENSITY_MARGIN = 0.005
 TARGET_COLUMNS = ("relative_density", "axial_stress")
 #: Starting shape of a fit when no compaction file gives a hardening table (eps_p, MPa): the
 #: invented table that was mpfem's default before the identification on the thesis curve
@@ -303,8 +300,16 @@ class CompactionForward:
 
     def prepare(self, target: TargetCurve) -> None:
         """Check the target against the packing and set each run's end: the axial strain that
-        takes the cell to the target's last density plus ``DENSITY_MARGIN`` (a strain, not a
-        density, since a target may pass full density by elastic compression)."""
+        takes the cell to the target's last density (a strain, not a density, since a target may
+        pass full density by elastic compression), so that each run is the compaction
+        ``mpfem compact`` runs to that density.
+
+        No margin past it: the step's smooth strain history spans the whole run, so the curve
+        at a density depends on where the run ends (on the 8-granule packing of the round-trip
+        test, the true table's curve run 0.005 past the target's end missed the target made by
+        ``to_density`` by rms 1.47 %, max 6.5 % with selective mass scaling and 0.69 %, 2.3 %
+        without; exactly to its end, by 0). The last history row is written at the end of the
+        run (``Simulation``: on the finishing step), so the curve covers the target."""
         from mpfem.compaction.path import LoadingPath
 
         target.check_reachable(self.rd0)
@@ -312,7 +317,7 @@ class CompactionForward:
         if k <= 0:
             raise InputError("--path", f"path {self.spec.path} does not densify; a stress-density target needs one "
                              "that does", "closed-die, iso or sr=RATIO with RATIO > -1/2")
-        rd_end = min(float(target.relative_density[-1]) + DENSITY_MARGIN, MAX_TARGET_DENSITY)
+        rd_end = float(target.relative_density[-1])
         self.spec = replace(self.spec, to_density=None, to_strain=math.log(rd_end / self.rd0) / k, to_stress=None)
 
     def __call__(self, tables: list, done=None) -> list[ForwardRun]:
