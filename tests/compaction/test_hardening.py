@@ -190,6 +190,29 @@ def test_recovers_a_two_row_table_from_an_mpfem_cube_curve():
     assert fit.runs == len(fit.history) and fit.wall_s > 0
 
 
+def test_the_true_table_through_the_forward_model_is_the_run_that_made_the_target():
+    """Another code path: ``CompactionTest`` run to an axial strain (the job ``mpfem compact``
+    makes) gives the target; the forward model, asked for the target's densities, runs to the
+    target's last density and no further, so with the true table it repeats that run: the same
+    curve to 1e-9 (round-off in the end strain, ln of the density ratio, only). A run past the
+    end would follow another smooth strain history: on the 8-granule packing a margin of 0.005
+    in density moved the true table's curve off its own target by rms 1.47 %, max 6.5 %, with
+    selective mass scaling (docs/fit.md), and the five-row round trip stalled on it."""
+    from mpfem.compaction import CompactionTest
+
+    from .test_compaction import cube_cell
+
+    packing = cube_cell(divisions=2)
+    m = CompactionTest(cube_spec(to_strain=0.044), packing=packing).run().macro
+    rd = np.linspace(1.002, float(m["relative_density"][-1]), 30)
+    target = TargetCurve(rd, np.interp(rd, m["relative_density"], m["Sigma_a"]))
+    forward = CompactionForward(cube_spec(), packing=packing, workers=1)
+    forward.prepare(target)
+    run = forward([np.asarray(CUBE_TRUE)])[0]
+    assert run.relative_density[-1] == pytest.approx(rd[-1], rel=1e-12)
+    np.testing.assert_allclose(run.at(rd), target.axial_stress, rtol=1e-9)
+
+
 def write_target(path, target):
     rows = "".join(f"{r:.6g},{s:.6g}\n" for r, s in zip(target.relative_density, target.axial_stress))
     path.write_text("relative_density,axial_stress\n" + rows)
