@@ -70,6 +70,20 @@ def test_method_recovers_a_five_row_table_of_an_analytic_die_model():
     assert lines[0].startswith("run   1") and "rms" in lines[0] and " s" in lines[0]
 
 
+def test_a_warm_start_at_the_goal_costs_no_jacobian():
+    """Started from the table that made the target (the identification rerun warm from the
+    shipped table on unchanged physics): the warm start's two runs (the table, then the same
+    table scaled by 1 and put on its own axis) meet GOAL_RMS and the fit stops there, with no
+    finite-difference Jacobian of 5 more runs."""
+    model = AnalyticDie()
+    eps = strain_axis(model.c * np.log(model.rd[-1] / RHO0), 5)
+    true = np.column_stack([eps, [30.0, 45.0, 70.0, 90.0, 100.0]])
+    fit = identify_hardening(analytic_target(model, true), model, rows=5, initial=true)
+    assert fit.status == "converged" and fit.rms_rel_error <= 0.005
+    assert fit.runs == model.calls == 2
+    np.testing.assert_allclose(np.asarray(fit.hardening), true, rtol=1e-9)
+
+
 def test_method_with_fixed_yield_keeps_it():
     model = AnalyticDie()
     eps = strain_axis(model.c * np.log(model.rd[-1] / RHO0), 3)

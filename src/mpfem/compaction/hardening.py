@@ -515,6 +515,8 @@ def identify_hardening(target: TargetCurve, forward, rows: int = DEFAULT_ROWS, y
 
     # 2. trust-region Gauss-Newton, finite-difference then Broyden sensitivities
     def trust_region(eps, x0, start) -> str:
+        if start is not None and _rms(start) <= goal_rms:
+            return "goal"  # the warm start's run is at the goal already: no Jacobian to pay for
         cache: dict[bytes, np.ndarray] = {} if start is None else {x0.tobytes(): start}
         order: list[tuple[np.ndarray, np.ndarray]] = []
         state = {"J": None, "anchor": None, "cost_at_jac": None, "fresh": False}
