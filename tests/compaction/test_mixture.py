@@ -42,8 +42,10 @@ SAME_PHYSICS_RTOL = 1e-12
 #: (selective mass scaling on, contact scale 1.25, walls 2.5; h-pref) move it to
 #: 2.2045899440665164, density unchanged (measured on this run: walls 2.5 alone 2.0702 (+1.4 %),
 #: selective alone 2.2190 (+8.7 %), 600 steps at the 2e-7 s target instead of 1 240; a small,
-#: fast cluster, ALLKE/ALLIE 7-10 % with or without, so the walls' heavier nodes show).
-SINGLE_MATERIAL_SIGMA_A = 2.2045899440665164
+#: fast cluster, ALLKE/ALLIE 7-10 % with or without, so the walls' heavier nodes show). The table
+#: re-identified on those defaults (h-hard, 2026-12-15) moves it to 2.1542157799618424 (-2.3 %:
+#: its first two rows, the strains this short run reaches, are 7 % lower), density unchanged.
+SINGLE_MATERIAL_SIGMA_A = 2.1542157799618424
 SINGLE_MATERIAL_DENSITY = 0.5170159194434132
 
 

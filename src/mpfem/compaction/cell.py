@@ -34,22 +34,20 @@ THESIS_PARTICLE = {"E": 1300.0, "nu": 0.35, "density": 1.48e-9}
 #: (Fig. 6-1) chose its law by hand to match its die curve and does not tabulate it; this table
 #: was identified by ``mpfem calibrate hardening --thesis --density-range 0.68,0.97`` (5 rows,
 #: default packing and defaults, 2 workers) on the thesis's own MPFEM closed-die curve (Appendix,
-#: 9 rows, relative density 0.686 -> 0.964), and re-identified after the walls became mirrors
-#: (scale 2, springs within reach) and renumbering the default: the first identification's table
-#: then missed the curve by rms 2.97 %, max 4.26 %. The re-identification, warm-started from that
-#: table (``--config`` with it as [material] hardening): 8 runs, 714 s on 2 loaded cores, rms
-#: misfit 0.46 %, max 0.76 %, status converged (docs/fit.md); with the nodal master stiffness
-#: (the default since, contact.penalty) rms 0.51 %, max 0.90 % (ch6 full); with the issue-15
-#: defaults (selective mass scaling, contact scale 1.25) rms 2.72 %, max 3.71 %, within the 5 %
-#: acceptance (compaction.hardening.ACCEPT_MAX_REL_ERROR), so kept. Valid to eps_p ~ 0.49 (95 % of the
-#: material reaches less by 0.969), constant beyond. The first three rows are weakly determined
-#: by that curve (in the re-identification's Jacobian, 5 % on sigma_0, sigma_1 or sigma_2 alone
-#: moved the rms misfit by 0.0-0.06 points, on sigma_3 or sigma_4 by 1.0), so its 18.4 MPa
-#: initial yield is no measurement of the
-#: single-particle yield (thesis ch. 3: 45 MPa).
+#: 9 rows, relative density 0.686 -> 0.964), then re-identified twice as the physics moved: after
+#: the walls became mirrors (8 runs, 714 s, rms 0.46 %), and on the issue-15 compaction defaults
+#: (selective mass scaling on, contact scale 1.25, walls 2.5), where that table missed by rms
+#: 2.72 %, max 3.71 %. This is the last (2026-12-15), warm-started from the previous table
+#: (``--config`` with it as [material] hardening), each run ending at the target's last density:
+#: 9 runs, 791 s on 2 loaded cores, rms misfit 0.47 %, max 0.76 %, status converged (docs/fit.md).
+#: Valid to eps_p ~ 0.50 (95 % of the material reaches less by 0.964), constant beyond. The
+#: first three rows are weakly determined by that curve (in its Jacobian, runs 3-7, 5 % on sigma_0,
+#: sigma_1 or sigma_2 alone moved the rms misfit by 0.27, 0.02, 0.28 points, on sigma_3 by 1.40
+#: and sigma_4 by 0.66), so its 17.1 MPa initial yield is no measurement of the single-particle
+#: yield (thesis ch. 3: 45 MPa).
 #: It replaces an invented table (``hardening.INITIAL_SHAPE``, rms misfit 20.9 % on the curve).
-THESIS_PARTICLE_HARDENING = ((0.0, 18.4156), (0.0292388, 21.1997), (0.116955, 22.6172), (0.263149, 71.9362),
-                             (0.46782, 203.92))
+THESIS_PARTICLE_HARDENING = ((0.0, 17.1003), (0.0311162, 19.6038), (0.124465, 23.2355), (0.280046, 79.1388),
+                             (0.49786, 196.613))
 #: Default quasi-static control: mass scaling to this increment (s), with the loading time per
 #: unit of |ln(V/V0)| DEFAULT_TIME_PER_VOLUME_STRAIN (compaction.programme). Chosen on the
 #: default packing so that ALLKE/ALLIE stays below 5 % (see docs/compaction.md for the study).
