@@ -70,6 +70,20 @@ def test_method_recovers_a_five_row_table_of_an_analytic_die_model():
     assert lines[0].startswith("run   1") and "rms" in lines[0] and " s" in lines[0]
 
 
+def test_a_warm_start_at_the_goal_costs_no_jacobian():
+    """Started from the table that made the target (the identification rerun warm from the
+    shipped table on unchanged physics): the warm start's two runs (the table, then the same
+    table scaled by 1 and put on its own axis) meet GOAL_RMS and the fit stops there, with no
+    finite-difference Jacobian of 5 more runs."""
+    model = AnalyticDie()
+    eps = strain_axis(model.c * np.log(model.rd[-1] / RHO0), 5)
+    true = np.column_stack([eps, [30.0, 45.0, 70.0, 90.0, 100.0]])
+    fit = identify_hardening(analytic_target(model, true), model, rows=5, initial=true)
+    assert fit.status == "converged" and fit.rms_rel_error <= 0.005
+    assert fit.runs == model.calls == 2
+    np.testing.assert_allclose(np.asarray(fit.hardening), true, rtol=1e-9)
+
+
 def test_method_with_fixed_yield_keeps_it():
     model = AnalyticDie()
     eps = strain_axis(model.c * np.log(model.rd[-1] / RHO0), 3)
@@ -190,6 +204,29 @@ def test_recovers_a_two_row_table_from_an_mpfem_cube_curve():
     assert fit.runs == len(fit.history) and fit.wall_s > 0
 
 
+def test_the_true_table_through_the_forward_model_is_the_run_that_made_the_target():
+    """Another code path: ``CompactionTest`` run to an axial strain (the job ``mpfem compact``
+    makes) gives the target; the forward model, asked for the target's densities, runs to the
+    target's last density and no further, so with the true table it repeats that run: the same
+    curve to 1e-9 (round-off in the end strain, ln of the density ratio, only). A run past the
+    end would follow another smooth strain history: on the 8-granule packing a margin of 0.005
+    in density moved the true table's curve off its own target by rms 1.47 %, max 6.5 %, with
+    selective mass scaling (docs/fit.md), and the five-row round trip stalled on it."""
+    from mpfem.compaction import CompactionTest
+
+    from .test_compaction import cube_cell
+
+    packing = cube_cell(divisions=2)
+    m = CompactionTest(cube_spec(to_strain=0.044), packing=packing).run().macro
+    rd = np.linspace(1.002, float(m["relative_density"][-1]), 30)
+    target = TargetCurve(rd, np.interp(rd, m["relative_density"], m["Sigma_a"]))
+    forward = CompactionForward(cube_spec(), packing=packing, workers=1)
+    forward.prepare(target)
+    run = forward([np.asarray(CUBE_TRUE)])[0]
+    assert run.relative_density[-1] == pytest.approx(rd[-1], rel=1e-12)
+    np.testing.assert_allclose(run.at(rd), target.axial_stress, rtol=1e-9)
+
+
 def write_target(path, target):
     rows = "".join(f"{r:.6g},{s:.6g}\n" for r, s in zip(target.relative_density, target.axial_stress))
     path.write_text("relative_density,axial_stress\n" + rows)
@@ -266,12 +303,6 @@ PACKING_TRUE = ((0.0, 30.0), (0.05, 40.0), (0.15, 55.0), (0.3, 70.0), (0.6, 85.0
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="with the issue-15 defaults (selective mass scaling on) the fit stalls: 23 runs, "
-                   "rms 1.3 %, max 5.0 % > the 5 % acceptance, status failed; the same defaults without selective "
-                   "scaling (contact_mass_scaling false, target and forward) converge in 9 runs, rms 0.4 %, max 0.9 %, "
-                   "table within 3.8 %. With it every finite-difference step from the best point raised the misfit "
-                   "(rms 1.30 -> 1.44-3.22 %); that the history-grown contact masses make this 8-granule curve "
-                   "rough in the table is a hypothesis, not checked (docs/fit.md)")
 def test_recovers_a_five_row_table_from_an_mpfem_packing_curve():
     """Eight granules (the seeded packing of test_compaction), closed die 0.40 -> 0.65 with the
     compaction defaults and a known 5-row table: the fit from the shipped initial shape reaches
