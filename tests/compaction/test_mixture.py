@@ -44,8 +44,10 @@ SAME_PHYSICS_RTOL = 1e-12
 #: selective alone 2.2190 (+8.7 %), 600 steps at the 2e-7 s target instead of 1 240; a small,
 #: fast cluster, ALLKE/ALLIE 7-10 % with or without, so the walls' heavier nodes show). The table
 #: re-identified on those defaults (h-hard, 2026-12-15) moves it to 2.1542157799618424 (-2.3 %:
-#: its first two rows, the strains this short run reaches, are 7 % lower), density unchanged.
-SINGLE_MATERIAL_SIGMA_A = 2.1542157799618424
+#: its first two rows, the strains this short run reaches, are 7 % lower), density unchanged; the
+#: "active" narrow phase as the default (session 6: skipped slots keep their springs in the
+#: contact-mass rows) to 2.1545118161482026 (+0.014 %).
+SINGLE_MATERIAL_SIGMA_A = 2.1545118161482026
 SINGLE_MATERIAL_DENSITY = 0.5170159194434132
 
 

@@ -118,17 +118,18 @@ def test_bad_narrow_phase_names_the_field():
 
 def test_narrow_phase_reaches_the_term_from_a_scene_and_the_compaction_file():
     """A logic test of the option's path: the term's default and a scene's [contact] without the
-    key are "all"; "active" from a scene and from the compaction file ([contact] narrow_phase)
-    reaches the contact term; another value is an InputError naming the field."""
+    key are "active" (the default since session 6); "all" from a scene and from the compaction
+    file ([contact] narrow_phase) reaches the contact term; another value is an InputError naming
+    the field."""
     from mpfem.compaction.cell import CompactionSpec, CompactionTest
     from mpfem.compaction.config import parse_config
     from mpfem.scene import _contact
 
-    assert ParticleContact().narrow_phase == "all"
-    assert _contact({}, ["a", "b"]).narrow_phase == "all"
-    assert _contact({"narrow_phase": "active"}, ["a", "b"]).narrow_phase == "active"
-    active = CompactionSpec(**parse_config({"contact": {"narrow_phase": "active"}})["spec"])
-    assert _contact(CompactionTest(active).scene_dict()["contact"], ["a"]).narrow_phase == "active"
+    assert ParticleContact().narrow_phase == "active"
+    assert _contact({}, ["a", "b"]).narrow_phase == "active"
+    assert _contact({"narrow_phase": "all"}, ["a", "b"]).narrow_phase == "all"
+    every = CompactionSpec(**parse_config({"contact": {"narrow_phase": "all"}})["spec"])
+    assert _contact(CompactionTest(every).scene_dict()["contact"], ["a"]).narrow_phase == "all"
     with pytest.raises(InputError, match="contact.narrow_phase"):
         _contact({"narrow_phase": "some"}, ["a", "b"])
 

@@ -147,8 +147,11 @@ INITIAL_OVERLAP_SKIN_MARGIN = 1.5
 #: every step (the rule before session 6), "active" only the slots that may touch their part
 #: now, by a bound on the parts' relative motion since each slot was last found clear
 #: (mpfem.contact._kernels, "Slots that cannot act"; docs/performance.md "Contact at scale").
+#: "active" by default since session 6: the acting pairs' forces are the same bits, the run's
+#: bits change only through the skipped slots' springs in the contact-mass rows (default job:
+#: Sigma_a within 0.1 %, 37 % of the slot-steps visited; 216 particles: contact 91 -> 63 CPU s).
 NARROW_PHASE_KINDS = ("all", "active")
-DEFAULT_NARROW_PHASE = "all"
+DEFAULT_NARROW_PHASE = "active"
 
 #: A slot is skipped while its clearance bound stays above this fraction of the skin: far above
 #: the round-off of the gaps (1e-16 of the coordinates), far below a node's travel per increment.
@@ -172,8 +175,8 @@ class ParticleContact(CheckpointedTerm):
     pairs: [(part_a, part_b), ...] part names that may touch; None for every pair of parts.
     master_stiffness: "nodal" (default, the master's stiffness continuous across its edges) or
                       "facet" (k_t of the closest facet, the rule before 2026-12-15; module docstring).
-    narrow_phase: "all" (default: every pair slot at every step) or "active" (only the slots that
-                  may touch between builds; ``NARROW_PHASE_KINDS``).
+    narrow_phase: "active" (default: only the slots that may touch between builds) or "all"
+                  (every pair slot at every step, the rule before session 6); ``NARROW_PHASE_KINDS``.
     """
 
     name = "contact"
