@@ -53,13 +53,22 @@ def _walls(node_motion):
     return walls
 
 
-def test_walls_over_their_near_nodes_give_the_bits_of_the_loop_over_every_node():
+def _cube_with_walls():
+    """The jittered cube's model, its six walls sharing a NodeMotion and the same six walls each
+    looping over every node, all bound."""
     mesh = box((EDGE, EDGE, EDGE), (DIVISIONS,) * 3)
     model = build_model([PartInput("cube", mesh, Elastic(1000.0, 0.3, 1e-9))])
     near, every = _walls(NodeMotion()), _walls(None)
     for w in near + every:
         w.bind(model)
-    rng = np.random.default_rng(7)
+    return model, near, every
+
+
+def _jittered_states(model, seed):
+    """Yield (step, x, a, b, rng) for STEPS increments: x the nodes moved by a random jitter, two
+    states with those positions, zero force and the increment's step and time, and the generator
+    (for the test's own draws, which then follow the jitter's as before)."""
+    rng = np.random.default_rng(seed)
     x = model.geometry.X.copy()
     a, b = _State(x.copy()), _State(x.copy())
     for step in range(STEPS):
@@ -69,6 +78,12 @@ def test_walls_over_their_near_nodes_give_the_bits_of_the_loop_over_every_node()
             s.force[:] = 0.0
             s.t = step / STEPS
             s.step = step
+        yield step, x, a, b, rng
+
+
+def test_walls_over_their_near_nodes_give_the_bits_of_the_loop_over_every_node():
+    model, near, every = _cube_with_walls()
+    for step, _, a, b, _ in _jittered_states(model, seed=7):
         for wn, we in zip(near, every):
             wn.apply(model, a)
             we.apply(model, b)
@@ -90,21 +105,8 @@ RESTORE_AT = 150
 
 
 def test_grouped_walls_applied_again_skin_springs_and_restore_keep_the_bits():
-    mesh = box((EDGE, EDGE, EDGE), (DIVISIONS,) * 3)
-    model = build_model([PartInput("cube", mesh, Elastic(1000.0, 0.3, 1e-9))])
-    near, every = _walls(NodeMotion()), _walls(None)
-    for w in near + every:
-        w.bind(model)
-    rng = np.random.default_rng(11)
-    x = model.geometry.X.copy()
-    a, b = _State(x.copy()), _State(x.copy())
-    for step in range(STEPS):
-        x += rng.normal(scale=JITTER, size=x.shape)
-        for s in (a, b):
-            s.x[:] = x
-            s.force[:] = 0.0
-            s.t = step / STEPS
-            s.step = step
+    model, near, every = _cube_with_walls()
+    for step, x, a, b, rng in _jittered_states(model, seed=11):
         twice = int(rng.integers(len(near)))  # this wall is applied a second time (evaluated alone)
         for j, (wn, we) in enumerate(zip(near, every)):
             for _ in range(2 if j == twice else 1):
