@@ -74,18 +74,13 @@ class AffineKinetic:
         """``max_affine_ke_ie_ratio``, ``max_fluctuation_ke_ie_ratio``: the largest ratio of each
         part to ALLIE on the history rows of the second half (None without such rows, or when
         the rows do not match the history's, e.g. a run resumed from an older checkpoint)."""
-        from mpfem.solver.simulation import ENERGY_FLOOR
+        from mpfem.solver.simulation import quasi_static_rows
 
         none = {"max_affine_ke_ie_ratio": None, "max_fluctuation_ke_ie_ratio": None}
-        E, t = history["energy"], history["time"]
-        if len(self.rows) != t.size or t.size == 0:
+        if len(self.rows) != history["time"].size or history["time"].size == 0:
             return none
-        rows, ie = np.asarray(self.rows), E["ALLIE"]
-        # the rows of the solver's max_ke_ie_ratio (Simulation._summary): second half, ALLIE above
-        # ENERGY_FLOOR of the run's energy scale
-        scale = max(float(np.max(ie)), float(np.max(E["ALLKE"])), float(np.max(np.abs(E["ALLWK"]))),
-                    abs(float(E["ETOTAL"][0])))
-        ok = (t >= 0.5 * t[-1]) & (ie > ENERGY_FLOOR * max(scale, ENERGY_FLOOR))
+        rows, ie = np.asarray(self.rows), history["energy"]["ALLIE"]
+        ok = quasi_static_rows(history)  # the rows of the solver's max_ke_ie_ratio
         if not np.any(ok):
             return none
         return {"max_affine_ke_ie_ratio": float(np.max(rows[ok, 0] / ie[ok])),

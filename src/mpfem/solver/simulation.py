@@ -71,6 +71,22 @@ SERIAL_BELOW_ELEMENTS = 2_500
 ENERGY_FLOOR = 1e-12
 
 
+def energy_scale(energy: dict) -> float:
+    """The run's energy scale (mJ): the largest of ALLIE, ALLKE, |ALLWK| over the history and
+    |ETOTAL| at its start; the energy balance error and the quasi-static rows are relative to it."""
+    return max(float(np.max(energy["ALLIE"])), float(np.max(energy["ALLKE"])),
+               float(np.max(np.abs(energy["ALLWK"]))), abs(float(energy["ETOTAL"][0])))
+
+
+def quasi_static_rows(history: dict) -> np.ndarray:
+    """The history rows (bool mask) over which a run's ALLKE/ALLIE-type ratios are taken
+    (summary ``max_ke_ie_ratio``): the second half of the run in time, with ALLIE above
+    ENERGY_FLOOR of the energy scale."""
+    E, t = history["energy"], history["time"]
+    floor = ENERGY_FLOOR * max(energy_scale(E), ENERGY_FLOOR)
+    return (t >= 0.5 * t[-1]) & (E["ALLIE"] > floor)
+
+
 @dataclass
 class Result:
     """What a run returns: ``history`` (dict of arrays), ``summary`` (dict), the model and the
@@ -438,14 +454,10 @@ class Simulation:
         model = self.model
         h = hist.as_dict()
         E = h["energy"]
-        scale = max(float(np.max(E["ALLIE"])), float(np.max(E["ALLKE"])), float(np.max(np.abs(E["ALLWK"]))),
-                    abs(float(E["ETOTAL"][0])))
+        scale = energy_scale(E)
         err = float(np.max(np.abs(E["ETOTAL"] - E["ETOTAL"][0])) / scale) if scale > 0 else 0.0
-        second = h["time"] >= 0.5 * h["time"][-1]
-        ie = E["ALLIE"][second]
-        ke = E["ALLKE"][second]
-        ok = ie > ENERGY_FLOOR * max(scale, ENERGY_FLOOR)
-        ratio = float(np.max(ke[ok] / ie[ok])) if np.any(ok) else None
+        ok = quasi_static_rows(h)
+        ratio = float(np.max(E["ALLKE"][ok] / E["ALLIE"][ok])) if np.any(ok) else None
         e_ctrl = controlling[0]
         ctrl_part = model.parts[int(model.topology.elem_part[e_ctrl])] if e_ctrl >= 0 else None
         summary = {
