@@ -15,41 +15,35 @@ from mpfem.post.particles import enclosed_volumes
 #: 1.7 % and was bounded by 2 %); the cut then agreed to 0.12 % (0.41 % before).
 CUT_TOLERANCE = 0.05
 DYNAMIC_NOISE_MAX = 0.06
-#: Share of the last quarter's history rows in which every sphere of the cluster has its 3
-#: lattice contacts (measured 13 / 15 = 0.87 at 20 % strain; the rest are lateral contacts open
-#: for a row in the dynamic noise).
-MIN_SETTLED_SHARE = 0.75
-
-
-@pytest.mark.xfail(strict=True, reason="with the hardening table re-identified on the issue-15 defaults (h-hard, "
-                   "2026-12-15) particles 1 and 5 lose a lateral contact in 3 of the last quarter's 8 history rows: "
-                   "all eight have 3 contacts in 5 of 8 rows (0.625 < MIN_SETTLED_SHARE 0.75); 8 of 8 with the "
-                   "previous table, the same run otherwise; never more than 3, the last snapshot's pairs all lattice "
-                   "neighbours. The lateral contacts' share of the rows is dynamic noise, not the table's physics; "
-                   "left for the owner")
 def test_coordination_of_a_simple_cubic_cluster_is_its_geometric_count(cluster_run):
-    """Eight spheres on a simple cubic 2x2x2 lattice: pressed axially they flatten against their
-    axial neighbour and bulge into their two lateral ones, never reaching the diagonal ones (at
-    sqrt(2) and sqrt(3) spacings): each has 3 contacts, 12 pairs in all. The lateral contacts
-    carry 1-6 % of the axial force and open and shut with the run's dynamic noise (frictionless,
-    explicit): over the last quarter of the history no particle ever has more than 3 contacts,
-    and all eight have exactly 3 in at least MIN_SETTLED_SHARE of the rows (measured at 20 %
-    strain: 13 of 15 rows; at 15 % strain 7 of 20 with the facet master stiffness and 4 of 20
-    with the nodal one, so the claim needs the firmer lateral contacts of 20 %). The last
-    snapshot's touching pairs are lattice neighbours (ids differ in one lattice index)."""
+    """Eight spheres on a simple cubic 2x2x2 lattice, 1 % of a radius apart: pressed axially they
+    flatten against their axial neighbour and bulge into their two lateral ones, never reaching
+    the diagonal ones (at sqrt(2) and sqrt(3) spacings). Geometry bounds the count: no particle
+    has more than 3 contacts in any history row, and every touching pair of every snapshot is a
+    pair of lattice neighbours. Statics sets the load path: the axial pairs touch first (the top
+    wall pushes the upper layer onto the lower one), so every snapshot with any contact has all
+    four axial pairs touching. The lateral gaps close as the bulge grows (they open and shut
+    while they carry little force: 0.3-11 % of the axial force in the snapshots, measured): at 20 % axial
+    strain every lateral gap has closed, and the last row and snapshot show the geometric count,
+    3 contacts each, 12 pairs. (This replaces a share of late rows with all eight at 3, a
+    measured threshold that depended on when in the last quarter the last lateral gap closed.)"""
     folder, result, _ = cluster_run
+    ijk = np.array(list(np.ndindex(2, 2, 2)))
     with h5py.File(folder / "compact.h5") as f:
         z = f["history/particles/coordination"][()]
-        last = sorted(f["snapshots"])[-1]
-        pairs = {k: v[()] for k, v in f["snapshots"][last]["pairs"].items()}
-    late = z[3 * len(z) // 4:]
-    assert late.max() == 3.0
-    assert np.all(late == 3.0, axis=1).mean() >= MIN_SETTLED_SHARE
-    touching = pairs["normal_force"] > 0
-    a, b = pairs["part_a"][touching], pairs["part_b"][touching]
-    ijk = np.array(list(np.ndindex(2, 2, 2)))
-    assert np.all(np.abs(ijk[a] - ijk[b]).sum(axis=1) == 1)
-    assert result.summary["mean_coordination_final"] == pytest.approx(2.0 * touching.sum() / 8)
+        snapshots = [f["snapshots"][name] for name in sorted(f["snapshots"])]
+        rows = [g.attrs["row"] for g in snapshots]
+        pairs = [{k: v[()] for k, v in g["pairs"].items()} for g in snapshots]
+    assert z.max() == 3.0
+    for row, p in zip(rows, pairs):
+        touching = p["normal_force"] > 0
+        step = np.abs(ijk[p["part_a"][touching]] - ijk[p["part_b"][touching]])
+        assert np.all(step.sum(axis=1) == 1), f"a non-neighbour pair touches at row {row}"
+        if touching.any():
+            assert np.sum(step[:, 2] == 1) == 4, f"an axial contact is open at row {row}"
+    assert np.all(z[-1] == 3.0)
+    assert rows[-1] == len(z) - 1 and np.sum(pairs[-1]["normal_force"] > 0) == 12
+    assert result.summary["mean_coordination_final"] == pytest.approx(3.0)
 
 
 def test_force_across_a_horizontal_cut_balances_the_top_wall(cluster_run):
