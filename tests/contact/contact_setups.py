@@ -67,7 +67,9 @@ def pair_kernel(x, tris, tri_part, slave, v=None, dt=0.0, k=1000.0, mu=0.0, tau_
                    np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int8), 0.0)
     force = np.zeros_like(x)
     row = np.zeros(x.shape[0])  # slave index 0 and facet node ids share it here: forces only
-    CK.scatter(np.array([slave]), tris, tris, np.ones(tris.shape[0]), slot_ptr, out["p_near"], out["p_tri"],
+    slave_part = int(tri_part.max()) + 1  # a part of its own, apart from every facet's
+    lists = CK.part_slot_lists(slot_ptr, slot_part, np.array([slave_part]), slave_part + 1)
+    CK.scatter(np.array([slave]), tris, tris, np.ones(tris.shape[0]), *lists, out["p_near"], out["p_tri"],
                out["p_w"], out["p_f"], out["p_g"], out["p_k"], out["p_e"], out["p_d"], out["p_dw"], force, row,
                np.zeros(x.shape[0]))
     out.update(slot_part=slot_part, hist=hist, force=force)

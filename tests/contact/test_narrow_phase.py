@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mpfem.contact import _kernels as CK
-from mpfem.contact.penalty import ParticleContact
+from mpfem.contact.penalty import ParticleContact, part_members
 from mpfem.errors import InputError
 from mpfem.solver.simulation import Simulation
 
@@ -77,7 +77,7 @@ def test_active_slots_give_every_slots_forces_bit_for_bit(coarse_spheres, fricti
 
 def test_active_slots_give_the_same_bits_on_one_and_two_threads(coarse_spheres):
     """The active-slots collision (mu = 0.2) on 1 and 2 threads: the same positions and energies
-    to the bit (each slave writes only its own slots; part_motion is serial)."""
+    to the bit (each slave writes only its own slots; part_motion sums each part in slave order)."""
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("needs 2 numba threads")
     runs = []
@@ -101,7 +101,7 @@ def test_part_motion_is_the_mean_shift_and_largest_deviation():
     slave_part = rng.integers(0, parts - 1, size=s).astype(np.int64)  # the last part has none
     x_ref = x[slaves] + rng.normal(scale=0.1, size=(s, 3))
     shift, spread = np.full((parts, 3), 7.0), np.full(parts, 7.0)
-    CK.part_motion(slaves, slave_part, x, x_ref, shift, spread)
+    CK.part_motion(*part_members(slave_part, parts), slaves, x, x_ref, shift, spread)
     u = x[slaves] - x_ref
     for p in range(parts - 1):
         mine = slave_part == p

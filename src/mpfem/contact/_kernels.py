@@ -91,9 +91,13 @@ step. Taking out each part's mean shift matters: the parts of a compaction trave
 farther between builds than they move against each other.
 
 Determinism: the pair kernel is slave-parallel and writes only its own slots of the pair
-buffers (p_tri, p_w, p_f, ...); ``scatter`` adds the buffers to the nodal forces and sums the
-energies serially in slave then slot order, so a run gives the same bits on any number of
-threads.
+buffers (p_tri, p_w, p_f, ...). ``scatter`` is part-parallel: a slot adds to the nodes of two
+parts (its slave node's, its facet's), and part P's thread adds only to P's nodes, walking the
+slots that touch P in increasing slot order (``part_slot_lists``), so every node receives the
+additions of a serial pass over the slots in the serial pass's order; the energies are summed
+serially in slot order. ``part_motion`` sums each part's nodes in slave order, one part per
+loop index. A run gives the same bits on any number of threads, and the same bits as the serial
+scatter before session 7.
 """
 
 from __future__ import annotations
@@ -405,62 +409,125 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
 
 
 @nb.njit(cache=True)
-def scatter(slaves, tris, tri_local, tri_size, slot_ptr, p_near, p_tri, p_w, p_f, p_g, p_k, p_e, p_d, p_dw,
-            force, row, row_used):
-    """Add the slot forces to the nodes, serially in slave then slot order (deterministic), and
-    the row sums of the springs of every slot on every contact node (slave index), acting or
-    not (a slot is a pair that may close before the next broad-phase rebuild): 2 k on the slave
-    node, 2 w_i k on node i of its nearest facet (the pair's stiffness k b b^T,
-    b = (1, -w_0, -w_1, -w_2), has these absolute row sums; sum w_i = 1).
+def part_slot_lists(slot_ptr, slot_part, slave_part, n_parts):
+    """The slots that add to each part's nodes, for the part-parallel ``scatter``.
+
+    Slot j adds to two parts' nodes: its slave node's (part slave_part[i], "slave side") and its
+    facet's (part slot_part[j], "master side"), never the same part. Returns (slot_slave (n,) the
+    slave index of each slot, part_slot_ptr (n_parts + 1,), part_slot (2 n,)): CSR part -> entries
+    2 j (the part is slot j's slave side) or 2 j + 1 (its master side), in increasing j within
+    each part. A counting sort, serial, O(n); done once per broad-phase build (``_relayout``).
+    """
+    s = slot_ptr.shape[0] - 1
+    n = slot_part.shape[0]
+    slot_slave = np.empty(n, dtype=np.int64)
+    part_slot_ptr = np.zeros(n_parts + 1, dtype=np.int64)
+    for i in range(s):
+        for j in range(slot_ptr[i], slot_ptr[i + 1]):
+            slot_slave[j] = i
+            part_slot_ptr[slave_part[i] + 1] += 1
+            part_slot_ptr[slot_part[j] + 1] += 1
+    for p in range(n_parts):
+        part_slot_ptr[p + 1] += part_slot_ptr[p]
+    fill = part_slot_ptr[:n_parts].copy()
+    part_slot = np.empty(2 * n, dtype=np.int64)
+    for j in range(n):
+        p = slave_part[slot_slave[j]]
+        part_slot[fill[p]] = 2 * j
+        fill[p] += 1
+        p = slot_part[j]
+        part_slot[fill[p]] = 2 * j + 1
+        fill[p] += 1
+    return slot_slave, part_slot_ptr, part_slot
+
+
+@nb.njit(cache=True, parallel=True)
+def scatter(slaves, tris, tri_local, tri_size, slot_slave, part_slot_ptr, part_slot, p_near, p_tri, p_w, p_f,
+            p_g, p_k, p_e, p_d, p_dw, force, row, row_used):
+    """Add the slot forces to the nodes and sum the row sums of the springs of every slot on every
+    contact node (slave index), acting or not (a slot is a pair that may close before the next
+    broad-phase rebuild): 2 k on the slave node, 2 w_i k on node i of its nearest facet (the
+    pair's stiffness k b b^T, b = (1, -w_0, -w_1, -w_2), has these absolute row sums;
+    sum w_i = 1). Forces: f on the slave node, -w_i f on node i of the acting facet.
+
+    Part-parallel and deterministic: part P's thread walks P's entries of ``part_slot``
+    (``part_slot_lists``) in increasing slot order and adds only to P's nodes (the slave node on
+    P's slave side, the facet's nodes on its master side); every node belongs to one part, so
+    each node receives the additions of a serial pass in slot order, in that order: the same
+    bits on any number of threads. Stored energy, dissipation and offset work are summed in a
+    serial pass in slot order; the counts and maxima are order-free.
 
     Returns (stored energy mJ, slip dissipation mJ, offset work mJ, active slots, deepest
     penetration into any other part mm, deepest penetration over the facet's mean edge, number
     of nodes whose row sum exceeds row_used).
     """
+    n_parts = part_slot_ptr.shape[0] - 1
+    part_active = np.zeros(n_parts, dtype=np.int64)
+    part_pen = np.zeros(n_parts)
+    part_frac = np.zeros(n_parts)
+    for i in prange(row.shape[0]):
+        row[i] = 0.0
+    for p in prange(n_parts):
+        acting = 0
+        deepest = 0.0
+        deepest_frac = 0.0
+        for q in range(part_slot_ptr[p], part_slot_ptr[p + 1]):
+            j = part_slot[q] // 2
+            tn = p_near[j]
+            t = p_tri[j]
+            if part_slot[q] % 2 == 0:  # slave side: slot j's slave node is in part p
+                i = slot_slave[j]
+                g = -p_g[j]
+                if g > deepest:
+                    deepest = g
+                if tn >= 0:
+                    row[i] += 2.0 * p_k[j]
+                if t < 0:
+                    continue
+                a = slaves[i]
+                force[a, 0] += p_f[j, 0]
+                force[a, 1] += p_f[j, 1]
+                force[a, 2] += p_f[j, 2]
+                acting += 1
+                r = g / tri_size[t]
+                if r > deepest_frac:
+                    deepest_frac = r
+            else:  # master side: slot j's facet is in part p
+                if tn >= 0:
+                    k = p_k[j]
+                    for m in range(3):
+                        row[tri_local[tn, m]] += 2.0 * p_w[j, m] * k
+                if t < 0:
+                    continue
+                fx = p_f[j, 0]
+                fy = p_f[j, 1]
+                fz = p_f[j, 2]
+                for m in range(3):
+                    b = tris[t, m]
+                    w = p_w[j, m]
+                    force[b, 0] -= w * fx
+                    force[b, 1] -= w * fy
+                    force[b, 2] -= w * fz
+        part_active[p] = acting
+        part_pen[p] = deepest
+        part_frac[p] = deepest_frac
     energy = 0.0
     dissipation = 0.0
     work = 0.0
+    for j in range(slot_slave.shape[0]):
+        work += p_dw[j]
+        if p_tri[j] >= 0:
+            energy += p_e[j]
+            dissipation += p_d[j]
     n_active = 0
     pen = 0.0
     frac = 0.0
-    for i in range(row.shape[0]):
-        row[i] = 0.0
-    for i in range(slaves.shape[0]):
-        a = slaves[i]
-        for j in range(slot_ptr[i], slot_ptr[i + 1]):
-            work += p_dw[j]
-            g = -p_g[j]
-            if g > pen:
-                pen = g
-            tn = p_near[j]
-            if tn >= 0:
-                k = p_k[j]
-                row[i] += 2.0 * k
-                for m in range(3):
-                    row[tri_local[tn, m]] += 2.0 * p_w[j, m] * k
-            t = p_tri[j]
-            if t < 0:
-                continue
-            fx = p_f[j, 0]
-            fy = p_f[j, 1]
-            fz = p_f[j, 2]
-            force[a, 0] += fx
-            force[a, 1] += fy
-            force[a, 2] += fz
-            for m in range(3):
-                b = tris[t, m]
-                w = p_w[j, m]
-                force[b, 0] -= w * fx
-                force[b, 1] -= w * fy
-                force[b, 2] -= w * fz
-            energy += p_e[j]
-            dissipation += p_d[j]
-            n_active += 1
-            r = g / tri_size[t]
-            if r > frac:
-                frac = r
+    for p in range(n_parts):
+        n_active += part_active[p]
+        pen = max(pen, part_pen[p])
+        frac = max(frac, part_frac[p])
     grown = 0
-    for i in range(row.shape[0]):
+    for i in prange(row.shape[0]):
         if row[i] > row_used[i]:
             grown += 1
     return energy, dissipation, work, n_active, pen, frac, grown
@@ -480,49 +547,72 @@ def carry_slots(old_ptr, old_part, old_hist, new_ptr, new_part, new_hist):
                         new_hist[j, c] = old_hist[q, c]
 
 
-@nb.njit(cache=True)
+#: Nodes per block of the block-parallel maximum in ``max_displacement2``: large enough that a
+#: block's launch cost is nothing against its work, small enough for a few blocks per thread.
+BLOCK_NODES = 4096
+
+
+@nb.njit(cache=True, parallel=True)
 def max_displacement2(nodes, x, x_ref):
-    """Largest squared displacement |x[nodes[i]] - x_ref[i]|^2 (mm^2)."""
+    """Largest squared displacement |x[nodes[i]] - x_ref[i]|^2 (mm^2). Block-parallel: each block
+    of BLOCK_NODES nodes its own maximum, then the largest of those (a maximum: any order gives
+    the same bits)."""
+    n = nodes.shape[0]
+    n_blocks = (n + BLOCK_NODES - 1) // BLOCK_NODES
+    block_max = np.zeros(n_blocks)
+    for blk in prange(n_blocks):
+        m = 0.0
+        for i in range(blk * BLOCK_NODES, min(n, (blk + 1) * BLOCK_NODES)):
+            a = nodes[i]
+            dx = x[a, 0] - x_ref[i, 0]
+            dy = x[a, 1] - x_ref[i, 1]
+            dz = x[a, 2] - x_ref[i, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 > m:
+                m = d2
+        block_max[blk] = m
     m = 0.0
-    for i in range(nodes.shape[0]):
-        a = nodes[i]
-        dx = x[a, 0] - x_ref[i, 0]
-        dy = x[a, 1] - x_ref[i, 1]
-        dz = x[a, 2] - x_ref[i, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        if d2 > m:
-            m = d2
+    for blk in range(n_blocks):
+        if block_max[blk] > m:
+            m = block_max[blk]
     return m
 
 
-@nb.njit(cache=True)
-def part_motion(slaves, slave_part, x, x_ref, part_shift, part_spread):
+@nb.njit(cache=True, parallel=True)
+def part_motion(part_slave_ptr, part_slave, slaves, x, x_ref, part_shift, part_spread):
     """The motion of each part's contact nodes since the broad phase's build (x_ref, slave-indexed):
     part_shift[P] (mm, 3) the mean displacement u_i = x_i - x_ref_i of part P's contact nodes,
     part_spread[P] (mm) the largest |u_i - part_shift[P]| over them (zero for a part without any).
-    Serial, in slave order (the same bits on any thread count)."""
-    n_parts = part_shift.shape[0]
-    count = np.zeros(n_parts)
-    for p in range(n_parts):
-        part_spread[p] = 0.0
-        for d in range(3):
-            part_shift[p, d] = 0.0
-    for i in range(slaves.shape[0]):
-        p = slave_part[i]
-        a = slaves[i]
-        count[p] += 1.0
-        for d in range(3):
-            part_shift[p, d] += x[a, d] - x_ref[i, d]
-    for p in range(n_parts):
-        if count[p] > 0.0:
-            for d in range(3):
-                part_shift[p, d] /= count[p]
-    for i in range(slaves.shape[0]):
-        p = slave_part[i]
-        a = slaves[i]
-        ux = x[a, 0] - x_ref[i, 0] - part_shift[p, 0]
-        uy = x[a, 1] - x_ref[i, 1] - part_shift[p, 1]
-        uz = x[a, 2] - x_ref[i, 2] - part_shift[p, 2]
-        dev = math.sqrt(ux * ux + uy * uy + uz * uz)
-        if dev > part_spread[p]:
-            part_spread[p] = dev
+    part_slave_ptr (P + 1,), part_slave: CSR part -> its slave indices in increasing order.
+    Part-parallel; each part's sum runs over its nodes in slave order (the same bits on any
+    thread count)."""
+    for p in prange(part_shift.shape[0]):
+        count = 0.0
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        for q in range(part_slave_ptr[p], part_slave_ptr[p + 1]):
+            i = part_slave[q]
+            a = slaves[i]
+            count += 1.0
+            sx += x[a, 0] - x_ref[i, 0]
+            sy += x[a, 1] - x_ref[i, 1]
+            sz += x[a, 2] - x_ref[i, 2]
+        if count > 0.0:
+            sx /= count
+            sy /= count
+            sz /= count
+        part_shift[p, 0] = sx
+        part_shift[p, 1] = sy
+        part_shift[p, 2] = sz
+        spread = 0.0
+        for q in range(part_slave_ptr[p], part_slave_ptr[p + 1]):
+            i = part_slave[q]
+            a = slaves[i]
+            ux = x[a, 0] - x_ref[i, 0] - sx
+            uy = x[a, 1] - x_ref[i, 1] - sy
+            uz = x[a, 2] - x_ref[i, 2] - sz
+            dev = math.sqrt(ux * ux + uy * uy + uz * uz)
+            if dev > spread:
+                spread = dev
+        part_spread[p] = spread

@@ -296,6 +296,7 @@ class ParticleContact(CheckpointedTerm):
         n_parts = int(self.slave_part.max()) + 1 if s else 0
         self.part_shift = np.zeros((n_parts, 3))
         self.part_spread = np.zeros(n_parts)
+        self.part_slave_ptr, self.part_slave = part_members(self.slave_part, n_parts)
         self.n_slot_visits = 0
         self.n_slot_steps = 0
         self._resize_slots(0)
@@ -304,6 +305,7 @@ class ParticleContact(CheckpointedTerm):
         # arrays, not a tuple, so that checkpoints (``contact.term_state``) carry them
         self.hist_slot_ptr = np.zeros(s + 1, dtype=np.int64)
         self.hist_slot_part = np.zeros(0, dtype=np.int64)
+        self._lists = (None, 0)
         self._changed = True
         self.n_refreshes = 0
         self._relief_time = 0.0
@@ -345,6 +347,17 @@ class ParticleContact(CheckpointedTerm):
         self.hist_slot_ptr, self.hist_slot_part = bp.slot_ptr, bp.slot_part
         self._changed = True
 
+    def _slot_lists(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(slot_slave, part_slot_ptr, part_slot): the part-parallel scatter's lists of the broad
+        phase's current slot layout (``CK.part_slot_lists``), made again after each of its builds.
+        Kept in a tuple, out of the checkpoints: derived from the layout, they are made again
+        after a restore (whose broad phase counts other builds), also from older checkpoints."""
+        bp = self.search
+        if self._lists[0] is not bp or self._lists[1] != bp.n_builds:
+            self._lists = (bp, bp.n_builds, *CK.part_slot_lists(bp.slot_ptr, bp.slot_part, self.slave_part,
+                                                                self.part_shift.shape[0]))
+        return self._lists[2:]
+
     # -- Term protocol --------------------------------------------------------------------------
     def stable_dt(self, model) -> float:
         return model.penalty_stable_increment(*self.penalty_springs(model))
@@ -385,7 +398,8 @@ class ParticleContact(CheckpointedTerm):
     def _pairs(self, state, relief: float, relief_prev: float) -> None:
         bp = self.search
         if self.p_clear.size:
-            CK.part_motion(self.slaves, self.slave_part, state.x, bp.x_ref, self.part_shift, self.part_spread)
+            CK.part_motion(self.part_slave_ptr, self.part_slave, self.slaves, state.x, bp.x_ref, self.part_shift,
+                           self.part_spread)
         CK.pair_forces(self.slaves, state.x, state.v, state.dt, self.tris, *self._topology, bp.slot_ptr,
                        bp.slot_cand_ptr, bp.cand_tri, self.k_tri, self.k_node, self.friction,
                        self.tau_max or 0.0, self.area, relief, relief_prev, self.hist, self.p_near, self.p_tri, self.p_w,
@@ -412,7 +426,7 @@ class ParticleContact(CheckpointedTerm):
         self._relief = relief
         self._pairs(state, relief, relief_prev)
         energy, dissipation, work, n_active, pen, frac, grown = CK.scatter(
-            self.slaves, self.tris, self.tri_local, self.tri_size, self.search.slot_ptr, self.p_near, self.p_tri,
+            self.slaves, self.tris, self.tri_local, self.tri_size, *self._slot_lists(), self.p_near, self.p_tri,
             self.p_w, self.p_f, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, state.force, self.row, self.row_used)
         if self.friction > 0.0:
             self._FD += dissipation
@@ -468,9 +482,9 @@ class ParticleContact(CheckpointedTerm):
     def part_forces(self, model) -> np.ndarray:
         """(P, 3) contact force on each part at the last apply (sums to zero: momentum)."""
         f = np.zeros((model.n_nodes, 3))
-        CK.scatter(self.slaves, self.tris, self.tri_local, self.tri_size, self.search.slot_ptr, self.p_near,
-                   self.p_tri, self.p_w, self.p_f, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, f, np.zeros_like(self.row),
-                   self.row_used)
+        CK.scatter(self.slaves, self.tris, self.tri_local, self.tri_size, *self._slot_lists(), self.p_near,
+                   self.p_tri, self.p_w, self.p_f, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, f,
+                   np.zeros_like(self.row), self.row_used)
         out = np.zeros((len(model.parts), 3))
         np.add.at(out, model.topology.node_part, f)
         return out
@@ -561,6 +575,13 @@ def _edge_neighbours(tri_local: np.ndarray) -> np.ndarray:
         nbr[e1 // 3, e1 % 3] = e2 // 3
         nbr[e2 // 3, e2 % 3] = e1 // 3
     return nbr
+
+
+def part_members(slave_part: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSR part -> its slave indices, in increasing order (``CK.part_motion``)."""
+    ptr = np.zeros(n_parts + 1, dtype=np.int64)
+    np.cumsum(np.bincount(slave_part, minlength=n_parts), out=ptr[1:])
+    return ptr, np.ascontiguousarray(np.argsort(slave_part, kind="stable"), dtype=np.int64)
 
 
 def _vertex_triangles(tri_local: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
