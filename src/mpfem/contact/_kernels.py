@@ -547,8 +547,9 @@ def carry_slots(old_ptr, old_part, old_hist, new_ptr, new_part, new_hist):
                         new_hist[j, c] = old_hist[q, c]
 
 
-#: Nodes per block of the block-parallel maximum in ``max_displacement2``: large enough that a
-#: block's launch cost is nothing against its work, small enough for a few blocks per thread.
+#: Nodes per block of the block-parallel node passes (``max_displacement2`` here,
+#: ``solver.contact_mass.grow_masses``): large enough that a block's scheduling cost is nothing
+#: against its work (~4,096 node visits), small enough for many blocks per thread at 1,000 particles.
 BLOCK_NODES = 4096
 
 

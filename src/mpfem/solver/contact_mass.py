@@ -76,7 +76,9 @@ import math
 
 import numba as nb
 import numpy as np
+from numba import prange
 
+from mpfem.contact._kernels import BLOCK_NODES
 from mpfem.contact.penalty import DEFAULT_SKIN_FRACTION
 from mpfem.contact.term_state import CheckpointedTerm
 from mpfem.contact.walls import median_surface_edge
@@ -104,7 +106,7 @@ def add_near_springs(nodes, k, gap, skin, k_row):
             k_row[nodes[i]] += k[i]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def grow_masses(k_row, k_wall, row0, mass0, mass, inv_mass, v, force, half_dt, omega2_max, omega2_spring):
     """Masses for the springs in ``k_row`` (module docstring), momentum kept; clears k_row and
     k_wall (the walls' part of k_row, N/mm, whose own frequency is held at omega2_spring).
@@ -114,35 +116,67 @@ def grow_masses(k_row, k_wall, row0, mass0, mass, inv_mass, v, force, half_dt, o
     on-step momentum p = m v + half_dt f is kept (v <- v m / m_req), the kinetic energy change
     dE = |p|^2 (1/m_req - 1/m) / 2 is summed, m <- m_req. Returns (dE mJ, mass added t, nodes
     made heavier for the first time, largest (row0 + k_row) / m over the nodes with springs,
-    1/s^2)."""
+    1/s^2).
+
+    Block-parallel (blocks of BLOCK_NODES nodes), the same bits on any thread count: each node is
+    updated by one loop index; the counts and the maximum are order-free, and dE and the mass
+    added are summed afterwards serially in node order over the nodes made heavier (kept per
+    node by the parallel pass), the order of a serial pass.
+    """
+    n = k_row.shape[0]
+    n_blocks = (n + BLOCK_NODES - 1) // BLOCK_NODES
+    block_grown = np.zeros(n_blocks, dtype=np.int64)
+    block_new = np.zeros(n_blocks, dtype=np.int64)
+    block_omega2 = np.zeros(n_blocks)
+    grew = np.zeros(n, dtype=np.int8)
+    node_energy = np.empty(n)
+    node_added = np.empty(n)
+    for blk in prange(n_blocks):
+        grown = 0
+        new = 0
+        w2_max = 0.0
+        for a in range(blk * BLOCK_NODES, min(n, (blk + 1) * BLOCK_NODES)):
+            k = k_row[a]
+            if k <= 0.0:
+                continue
+            k_row[a] = 0.0
+            need = max((row0[a] + k) / omega2_max, k_wall[a] / omega2_spring)
+            k_wall[a] = 0.0
+            m = mass[a]
+            if need > m:
+                p2 = 0.0
+                for i in range(3):
+                    p = m * v[a, i] + half_dt * force[a, i]
+                    p2 += p * p
+                    v[a, i] *= m / need
+                node_energy[a] = 0.5 * p2 * (1.0 / need - 1.0 / m)
+                node_added[a] = need - m
+                grew[a] = 1
+                grown += 1
+                if m == mass0[a]:
+                    new += 1
+                mass[a] = need
+                inv_mass[a] = 1.0 / need
+                m = need
+            w2 = (row0[a] + k) / m
+            if w2 > w2_max:
+                w2_max = w2
+        block_grown[blk] = grown
+        block_new[blk] = new
+        block_omega2[blk] = w2_max
     d_energy = 0.0
     added = 0.0
     new_nodes = 0
     omega2 = 0.0
-    for a in range(k_row.shape[0]):
-        k = k_row[a]
-        if k <= 0.0:
+    for blk in range(n_blocks):
+        new_nodes += block_new[blk]
+        omega2 = max(omega2, block_omega2[blk])
+        if block_grown[blk] == 0:
             continue
-        k_row[a] = 0.0
-        need = max((row0[a] + k) / omega2_max, k_wall[a] / omega2_spring)
-        k_wall[a] = 0.0
-        m = mass[a]
-        if need > m:
-            p2 = 0.0
-            for i in range(3):
-                p = m * v[a, i] + half_dt * force[a, i]
-                p2 += p * p
-                v[a, i] *= m / need
-            d_energy += 0.5 * p2 * (1.0 / need - 1.0 / m)
-            added += need - m
-            if m == mass0[a]:
-                new_nodes += 1
-            mass[a] = need
-            inv_mass[a] = 1.0 / need
-            m = need
-        w2 = (row0[a] + k) / m
-        if w2 > omega2:
-            omega2 = w2
+        for a in range(blk * BLOCK_NODES, min(n, (blk + 1) * BLOCK_NODES)):
+            if grew[a]:
+                d_energy += node_energy[a]
+                added += node_added[a]
     return d_energy, added, new_nodes, omega2
 
 
