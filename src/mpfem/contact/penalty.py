@@ -305,7 +305,9 @@ class ParticleContact(CheckpointedTerm):
         # arrays, not a tuple, so that checkpoints (``contact.term_state``) carry them
         self.hist_slot_ptr = np.zeros(s + 1, dtype=np.int64)
         self.hist_slot_part = np.zeros(0, dtype=np.int64)
-        self._lists = (None, 0)
+        self.slot_slave = np.zeros(0, dtype=np.int64)
+        self.part_slot_ptr = np.zeros(n_parts + 1, dtype=np.int64)
+        self.part_slot = np.zeros(0, dtype=np.int64)
         self._changed = True
         self.n_refreshes = 0
         self._relief_time = 0.0
@@ -345,18 +347,22 @@ class ParticleContact(CheckpointedTerm):
         CK.carry_slots(self.hist_slot_ptr, self.hist_slot_part, self.hist, bp.slot_ptr, bp.slot_part, hist)
         self.hist = hist
         self.hist_slot_ptr, self.hist_slot_part = bp.slot_ptr, bp.slot_part
+        self._make_slot_lists()
         self._changed = True
+
+    def _make_slot_lists(self) -> None:
+        bp = self.search
+        self.slot_slave, self.part_slot_ptr, self.part_slot = CK.part_slot_lists(
+            bp.slot_ptr, bp.slot_part, self.slave_part, self.part_shift.shape[0])
 
     def _slot_lists(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(slot_slave, part_slot_ptr, part_slot): the part-parallel scatter's lists of the broad
-        phase's current slot layout (``CK.part_slot_lists``), made again after each of its builds.
-        Kept in a tuple, out of the checkpoints: derived from the layout, they are made again
-        after a restore (whose broad phase counts other builds), also from older checkpoints."""
-        bp = self.search
-        if self._lists[0] is not bp or self._lists[1] != bp.n_builds:
-            self._lists = (bp, bp.n_builds, *CK.part_slot_lists(bp.slot_ptr, bp.slot_part, self.slave_part,
-                                                                self.part_shift.shape[0]))
-        return self._lists[2:]
+        phase's slot layout (``CK.part_slot_lists``), made at each relayout and carried in the
+        checkpoints with the layout; made again here for a layout restored from a checkpoint
+        written before session 7, which has none (the freshly bound term's are empty)."""
+        if self.part_slot.shape[0] != 2 * self.search.n_slots:
+            self._make_slot_lists()
+        return self.slot_slave, self.part_slot_ptr, self.part_slot
 
     # -- Term protocol --------------------------------------------------------------------------
     def stable_dt(self, model) -> float:
