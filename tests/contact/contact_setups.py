@@ -47,7 +47,7 @@ def pair_kernel(x, tris, tri_part, slave, v=None, dt=0.0, k=1000.0, mu=0.0, tau_
     import numpy as np
 
     from mpfem.contact import _kernels as CK
-    from mpfem.contact.penalty import HISTORY_COLUMNS, _edge_neighbours, _vertex_triangles
+    from mpfem.contact.penalty import HISTORY_COLUMNS, _edge_neighbours, _vertex_triangles, part_members
     from mpfem.contact.search import group_by_part
 
     tris = np.asarray(tris, dtype=np.int64)
@@ -68,8 +68,9 @@ def pair_kernel(x, tris, tri_part, slave, v=None, dt=0.0, k=1000.0, mu=0.0, tau_
     force = np.zeros_like(x)
     row = np.zeros(x.shape[0])  # slave index 0 and facet node ids share it here: forces only
     slave_part = int(tri_part.max()) + 1  # a part of its own, apart from every facet's
+    members = part_members(np.array([slave_part]), slave_part + 1)
     lists = CK.part_slot_lists(slot_ptr, slot_part, np.array([slave_part]), slave_part + 1)
-    CK.scatter(np.array([slave]), tris, tris, np.ones(tris.shape[0]), *lists, out["p_near"], out["p_tri"],
+    CK.scatter(np.array([slave]), tris, tris, np.ones(tris.shape[0]), *members, *lists, out["p_near"], out["p_tri"],
                out["p_w"], out["p_f"], out["p_g"], out["p_k"], out["p_e"], out["p_d"], out["p_dw"], force, row,
                np.zeros(x.shape[0]))
     out.update(slot_part=slot_part, hist=hist, force=force)

@@ -73,7 +73,7 @@ def _slots(seed=5, parts=7, nodes=900, facets_per_part=60):
     p_tri = np.where(rng.random(n) < 0.6, p_near, -1)
     w = rng.random((n, 3)) + 0.01
     p_w = w / w.sum(axis=1, keepdims=True)
-    args = (slaves.astype(np.int64), tris, tri_local, rng.random(tris.shape[0]) + 0.1,
+    args = (slaves.astype(np.int64), tris, tri_local, rng.random(tris.shape[0]) + 0.1, *part_members(slave_part, parts),
             *CK.part_slot_lists(slot_ptr, slot_part, slave_part, parts), p_near, p_tri, p_w,
             rng.normal(size=(n, 3)), rng.normal(size=n), rng.random(n) * 1e3, rng.random(n), rng.random(n),
             rng.normal(size=n), rng.normal(size=(nodes, 3)), np.zeros(s), rng.random(s) * 4e3)
@@ -114,7 +114,7 @@ def _serial_scatter(slaves, tris, tri_local, tri_size, slot_ptr, p_near, p_tri, 
 def test_scatter_gives_the_serial_passs_bits_on_one_and_two_threads():
     args, slot_ptr = _slots()
     ref = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
-    ref_out = _serial_scatter(*ref[:4], slot_ptr, *ref[7:])
+    ref_out = _serial_scatter(*ref[:4], slot_ptr, *ref[9:])
     assert ref_out[3] > 100 and ref_out[6] > 0  # not vacuous: many acting slots, some rows grown
     runs = [_on_threads(t, CK.scatter, *args) for t in ((1, 2) if numba.config.NUMBA_NUM_THREADS >= 2 else (1,))]
     for out, a in runs:
@@ -134,7 +134,7 @@ def test_part_slot_lists_hold_each_slot_once_per_side_in_slot_order():
     """Slot j appears as 2 j under its slave's part and as 2 j + 1 under its facet's part,
     increasing within each part (logic of the layout the scatter's order rests on)."""
     args, slot_ptr = _slots(seed=2)
-    slot_slave, ptr, part_slot = args[4:7]
+    slot_slave, ptr, part_slot = args[6:9]
     slaves_part = np.repeat(np.arange(slot_ptr.size - 1), np.diff(slot_ptr))
     assert np.array_equal(slot_slave, slaves_part)
     for p in range(ptr.size - 1):

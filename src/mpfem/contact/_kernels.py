@@ -442,20 +442,22 @@ def part_slot_lists(slot_ptr, slot_part, slave_part, n_parts):
 
 
 @nb.njit(cache=True, parallel=True)
-def scatter(slaves, tris, tri_local, tri_size, slot_slave, part_slot_ptr, part_slot, p_near, p_tri, p_w, p_f,
-            p_g, p_k, p_e, p_d, p_dw, force, row, row_used):
+def scatter(slaves, tris, tri_local, tri_size, part_slave_ptr, part_slave, slot_slave, part_slot_ptr, part_slot,
+            p_near, p_tri, p_w, p_f, p_g, p_k, p_e, p_d, p_dw, force, row, row_used):
     """Add the slot forces to the nodes and sum the row sums of the springs of every slot on every
     contact node (slave index), acting or not (a slot is a pair that may close before the next
     broad-phase rebuild): 2 k on the slave node, 2 w_i k on node i of its nearest facet (the
     pair's stiffness k b b^T, b = (1, -w_0, -w_1, -w_2), has these absolute row sums;
     sum w_i = 1). Forces: f on the slave node, -w_i f on node i of the acting facet.
 
-    Part-parallel and deterministic: part P's thread walks P's entries of ``part_slot``
-    (``part_slot_lists``) in increasing slot order and adds only to P's nodes (the slave node on
-    P's slave side, the facet's nodes on its master side); every node belongs to one part, so
-    each node receives the additions of a serial pass in slot order, in that order: the same
-    bits on any number of threads. Stored energy, dissipation and offset work are summed in a
-    serial pass in slot order; the counts and maxima are order-free.
+    Part-parallel and deterministic, one parallel loop: part P's thread clears the rows of P's
+    nodes (part_slave_ptr, part_slave: CSR part -> slave indices), walks P's entries of
+    ``part_slot`` (``part_slot_lists``) in increasing slot order adding only to P's nodes (the
+    slave node on P's slave side, the facet's nodes on its master side), then counts P's grown
+    rows. Every node belongs to one part, so each node receives the additions of a serial pass
+    in slot order, in that order: the same bits on any number of threads. Stored energy,
+    dissipation and offset work are summed in a serial pass in slot order; the counts and maxima
+    are order-free.
 
     Returns (stored energy mJ, slip dissipation mJ, offset work mJ, active slots, deepest
     penetration into any other part mm, deepest penetration over the facet's mean edge, number
@@ -465,9 +467,10 @@ def scatter(slaves, tris, tri_local, tri_size, slot_slave, part_slot_ptr, part_s
     part_active = np.zeros(n_parts, dtype=np.int64)
     part_pen = np.zeros(n_parts)
     part_frac = np.zeros(n_parts)
-    for i in prange(row.shape[0]):
-        row[i] = 0.0
+    part_grown = np.zeros(n_parts, dtype=np.int64)
     for p in prange(n_parts):
+        for q in range(part_slave_ptr[p], part_slave_ptr[p + 1]):
+            row[part_slave[q]] = 0.0
         acting = 0
         deepest = 0.0
         deepest_frac = 0.0
@@ -508,9 +511,15 @@ def scatter(slaves, tris, tri_local, tri_size, slot_slave, part_slot_ptr, part_s
                     force[b, 0] -= w * fx
                     force[b, 1] -= w * fy
                     force[b, 2] -= w * fz
+        grown_rows = 0
+        for q in range(part_slave_ptr[p], part_slave_ptr[p + 1]):
+            i = part_slave[q]
+            if row[i] > row_used[i]:
+                grown_rows += 1
         part_active[p] = acting
         part_pen[p] = deepest
         part_frac[p] = deepest_frac
+        part_grown[p] = grown_rows
     energy = 0.0
     dissipation = 0.0
     work = 0.0
@@ -522,14 +531,12 @@ def scatter(slaves, tris, tri_local, tri_size, slot_slave, part_slot_ptr, part_s
     n_active = 0
     pen = 0.0
     frac = 0.0
+    grown = 0
     for p in range(n_parts):
         n_active += part_active[p]
         pen = max(pen, part_pen[p])
         frac = max(frac, part_frac[p])
-    grown = 0
-    for i in prange(row.shape[0]):
-        if row[i] > row_used[i]:
-            grown += 1
+        grown += part_grown[p]
     return energy, dissipation, work, n_active, pen, frac, grown
 
 

@@ -432,8 +432,9 @@ class ParticleContact(CheckpointedTerm):
         self._relief = relief
         self._pairs(state, relief, relief_prev)
         energy, dissipation, work, n_active, pen, frac, grown = CK.scatter(
-            self.slaves, self.tris, self.tri_local, self.tri_size, *self._slot_lists(), self.p_near, self.p_tri,
-            self.p_w, self.p_f, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, state.force, self.row, self.row_used)
+            self.slaves, self.tris, self.tri_local, self.tri_size, self.part_slave_ptr, self.part_slave,
+            *self._slot_lists(), self.p_near, self.p_tri, self.p_w, self.p_f, self.p_g, self.p_k, self.p_e, self.p_d,
+            self.p_dw, state.force, self.row, self.row_used)
         if self.friction > 0.0:
             self._FD += dissipation
         self._WK += work
@@ -488,9 +489,9 @@ class ParticleContact(CheckpointedTerm):
     def part_forces(self, model) -> np.ndarray:
         """(P, 3) contact force on each part at the last apply (sums to zero: momentum)."""
         f = np.zeros((model.n_nodes, 3))
-        CK.scatter(self.slaves, self.tris, self.tri_local, self.tri_size, *self._slot_lists(), self.p_near,
-                   self.p_tri, self.p_w, self.p_f, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, f,
-                   np.zeros_like(self.row), self.row_used)
+        CK.scatter(self.slaves, self.tris, self.tri_local, self.tri_size, self.part_slave_ptr, self.part_slave,
+                   *self._slot_lists(), self.p_near, self.p_tri, self.p_w, self.p_f, self.p_g, self.p_k, self.p_e,
+                   self.p_d, self.p_dw, f, np.zeros_like(self.row), self.row_used)
         out = np.zeros((len(model.parts), 3))
         np.add.at(out, model.topology.node_part, f)
         return out
@@ -584,7 +585,7 @@ def _edge_neighbours(tri_local: np.ndarray) -> np.ndarray:
 
 
 def part_members(slave_part: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
-    """CSR part -> its slave indices, in increasing order (``CK.part_motion``)."""
+    """CSR part -> its slave indices, in increasing order (``CK.part_motion``, ``CK.scatter``)."""
     ptr = np.zeros(n_parts + 1, dtype=np.int64)
     np.cumsum(np.bincount(slave_part, minlength=n_parts), out=ptr[1:])
     return ptr, np.ascontiguousarray(np.argsort(slave_part, kind="stable"), dtype=np.int64)
