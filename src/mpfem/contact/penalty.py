@@ -498,8 +498,7 @@ class ParticleContact(CheckpointedTerm):
 
     def _slot_owner(self) -> np.ndarray:
         """(n,) the slave index of each slot."""
-        ptr = self.search.slot_ptr
-        return np.repeat(np.arange(ptr.size - 1), np.diff(ptr))
+        return self._slot_lists()[0]
 
     def particle_pairs(self, model, state) -> dict:
         """The touching pairs of parts at the last apply (the state it was applied to).
