@@ -104,8 +104,8 @@ def passes(d: dict) -> dict:
 
     def scatter():
         out = CK.scatter(d["slaves"], d["tris"], d["tri_local"], d["tri_size"], *d["members"], *d["lists"],
-                         d["p_near"], d["p_tri"], d["p_w"], d["p_f"], d["p_g"], d["p_k"], d["p_e"], d["p_d"], d["p_dw"], force, row,
-                         d["row_used"])
+                         d["p_near"], d["p_tri"], d["p_w"], d["p_f"], d["p_g"], d["p_k"], d["p_e"], d["p_d"],
+                         d["p_dw"], force, row, d["row_used"])
         return out, force, row
 
     def part_motion():
