@@ -12,9 +12,10 @@ numbering (neighbours), random nearest facets, weights and forces, ACTING_SHARE 
 acting. Each pass runs once per round on each thread count in turn; the figure is the fastest
 round (on a shared machine the least disturbed one) and the median, wall clock, microseconds per
 call (the kernel call only; the inputs a call consumes are put back outside the timing). The
-outputs of the 1- and 2-thread calls are checked for the same bits first. ``grow_masses`` grows
-every node with springs at the first call of a round (the masses are put back before each):
-more growth than a step of a run has (a few nodes), so its serial sum pass is at its largest.
+outputs of the 1- and 2-thread calls are checked for the same bits first. ``grow_masses`` makes
+274 of the 162,000 nodes with springs heavier at each call (the masses are put back before
+each), spread over every block, so its serial sum visits every block: more than a step of a run,
+whose few heavier nodes lie in a few blocks.
 """
 
 from __future__ import annotations
