@@ -27,6 +27,10 @@ extrapolated to no inertia and rigid contact (docs/performance.md "Accuracy chec
     python benchmarks/bench_penalty.py --runs selective_f2.5,selective_f25_dt5e-8,selective_f2.5_slow2 --json
     python benchmarks/bench_penalty.py --runs "" --own --extrapolate --rows ROWS.json,MORE_ROWS.json
 
+Those rows (docs/logs/acc_2026-12-15/) were made with the hardening table shipped before
+session 7; ``--config docs/logs/hard_2026-12-15/warm.toml`` runs a new row on that table (each
+row records its ``hardening``).
+
 Runs one after the other (each ~0.3-1.5 CPU min on one core; ``reference_f10`` ~8 CPU min,
 132 811 steps); prints one row per run and the largest relative difference of Sigma_a against
 the reference at rho 0.6, 0.7, 0.8 (and 0.85).
@@ -207,12 +211,15 @@ def compliance_extrapolation(rows: list) -> list:
     return out
 
 
-def run(name: str, to_density: float, threads: int | None) -> dict:
+def run(name: str, to_density: float, threads: int | None, base: dict | None = None) -> dict:
+    """One run; ``base``: CompactionSpec keys under the run's own (``--config``, e.g. a
+    ``[material] hardening`` table: the rows of one study share the material)."""
     from mpfem.compaction import CompactionSpec, CompactionTest
     from mpfem.solver import contact_mass
 
     opts = options(name)
-    kw = {"stiffness": opts["stiffness"]}
+    kw = dict(base or {})
+    kw["stiffness"] = opts["stiffness"]
     if "target_dt" in opts:
         kw["mass_scaling"] = {"target_dt": opts["target_dt"]}
     if "scale" in opts:  # the walls follow the mirror rule (compaction.cell), as the shipped defaults do
@@ -236,6 +243,7 @@ def run(name: str, to_density: float, threads: int | None) -> dict:
         f"{d:g}": float(np.interp(d, rho[order], np.asarray(added)[order])) for d in DENSITIES if rho.max() >= d - 1e-3}
     return {"run": name, "steps": s["steps"], "dt": s["dt"], "target_dt": spec.mass_scaling["target_dt"],
             "contact_penalty_scale": spec.contact_penalty_scale, "duration_s": test.duration,
+            "hardening": [list(r) for r in spec.hardening],
             "wall_s": wall, "cpu_s": cpu, "elements": s["elements"],
             "max_penetration_mm": s.get("max_penetration"),
             "overlap_volume_fraction_max": s.get("overlap_volume_fraction_max"),
@@ -334,6 +342,8 @@ def main() -> None:
     ap.add_argument("--to-density", type=float, default=0.85)
     ap.add_argument("--runs", default="geometric,mass,reference")
     ap.add_argument("--threads", type=int)
+    ap.add_argument("--config", help="a compaction file whose keys every run starts from (its own settings "
+                    "on top), e.g. a [material] hardening table to compare with rows made with it")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--save-reference", help="write the reference run's row to this JSON file")
     ap.add_argument("--reference", help="read the reference row from this JSON file (not run again)")
@@ -364,7 +374,12 @@ def main() -> None:
     if args.overhead_steps:
         print(json.dumps(overhead(args.overhead_steps, args.threads)))
         return
-    rows = [run(n, args.to_density, args.threads) for n in args.runs.split(",") if n]
+    base = None
+    if args.config:
+        from mpfem.compaction.config import read_config
+
+        base = read_config(args.config)["spec"]
+    rows = [run(n, args.to_density, args.threads, base) for n in args.runs.split(",") if n]
     for path in (args.rows or "").split(","):
         if path:
             with open(path) as f:

@@ -61,18 +61,21 @@ def mean_boundary_strains(model, x):
 
 def test_continuum_limit_at_the_shipped_wall_penalty():
     """One elastic cube filling the cell, closed die to 1 % axial strain, with the shipped wall
-    penalty scale (2.5). Against the material's own mean Hencky strains (average-strain theorem:
-    from the cube's boundary displacements, which include the penalty penetration) the
-    Kirchhoff stresses are the continuum's, T_i = lambda tr(E) + 2 mu E_i, within 1 % (linear
-    elasticity: the mean stress is C times the mean strain whatever the field; the rest is the
-    0.5 % nonlinearity at 1 % strain). Against the wall strains, as the cell reports them, the
-    walls' springs make this coarse cube (h = 1/3 mm, penetration g = p h / (1.5 f K) per wall)
-    10-20 % softer (measured 12.2 %; 14.7 % at scale 2, 25 % at scale 1: the compliance goes as 1 / f); test_compaction.py checks the wall-strain limit at f = 100,
-    and docs/compaction.md 'Error bars on the main job' states the penalty error on the default
+    penalty scale (5, the mirror rule at contact scale 2.5). Against the material's own mean
+    Hencky strains (average-strain theorem: from the cube's boundary displacements, which
+    include the penalty penetration) the Kirchhoff stresses are the continuum's,
+    T_i = lambda tr(E) + 2 mu E_i, within 1 % (linear elasticity: the mean stress is C times the
+    mean strain whatever the field; the rest is the 0.5 % nonlinearity at 1 % strain). Against
+    the wall strains, as the cell reports them, the walls' springs make this coarse cube
+    (h = 1/3 mm, penetration g = p h / (1.5 f K) per wall) softer: springs in series with the
+    cube, error x / (1 + x) with x = c / f; c = 1/3 from the 25 % measured at scale 1 predicts
+    14.3 / 11.8 / 6.3 % at scales 2 / 2.5 / 5 (measured 14.7 / 12.2 / 6.7 %), so the band is
+    5-10 %; test_compaction.py checks the wall-strain limit at f = 100, and docs/compaction.md
+    'Error bars on the main job' states the penalty error on the default
     packing."""
     spec = CompactionSpec(path="closed-die", to_strain=0.01, **MCC, hardening=NEVER_YIELDS, friction=0.0,
                           duration=2e-5, mass_scaling=None, history_every=20)
-    assert spec.wall_penalty_scale == COMPACTION_WALL_PENALTY_SCALE == 2.5
+    assert spec.wall_penalty_scale == COMPACTION_WALL_PENALTY_SCALE == 5.0
     result = CompactionTest(spec, packing=cube_cell()).run()
     lam, mu = lame(MCC["E"], MCC["nu"])
     E = mean_boundary_strains(result.result.model, result.result.state.x)
@@ -84,7 +87,7 @@ def test_continuum_limit_at_the_shipped_wall_penalty():
     assert m["T_r"][-1] == pytest.approx(T_r, rel=0.01)
     wall_error = 1.0 - m["T_a"][-1] / ((lam + 2 * mu) * m["E_a"][-1])
     print(f"shipped wall penalty: axial stress {100 * wall_error:.1f} % below the continuum at the wall strain")
-    assert 0.10 < wall_error < 0.20
+    assert 0.05 < wall_error < 0.10
 
 
 def test_material_fills_the_box_at_the_reported_density(small_packing):

@@ -82,17 +82,18 @@ def test_regression_the_transit_can_count_the_contact_mass():
     """With selective mass scaling the cell carries a times more mass than the mass-scaled model
     during the run; counting it makes the transit sqrt(1 + a) longer (a wave speed goes as one
     over the root of the density), a = CONTACT_MASS_PER_PENALTY_SCALE x f. Off (the shipped rule)
-    the default job keeps its 1.5e-3 s; on, its 390 transits take 2.30e-3 s per unit strain. A
+    the default job keeps its 1.5e-3 s; on, its 390 transits take 2.88e-3 s per unit strain. A
     regression pin of the rule and its switch (the same formula); the physics it rests on is the test above and
-    benchmarks/bench_quasi_static.py (docs/compaction.md "Loading time"); the 2.30e-3 s is a
-    regression pin of the default packing's transit (its median edge 0.161 mm)."""
+    benchmarks/bench_quasi_static.py (docs/compaction.md "Loading time"); the 2.88e-3 s is a
+    regression pin of the default packing's transit (its median edge 0.161 mm) at the shipped
+    contact scale (2.2953633e-3 s at f = 1.25)."""
     test = CompactionTest(CompactionSpec(to_density=0.85))
     off = test.time_per_volume_strain(count_contact_mass=False)
     assert "not counted" in test.loading_time_rule
     on = test.time_per_volume_strain(count_contact_mass=True)
     assert "counting the" in test.loading_time_rule
     a = CONTACT_MASS_PER_PENALTY_SCALE * test.spec.contact_penalty_scale
-    assert on == pytest.approx(2.2953633e-3, rel=1e-6)
+    assert on == pytest.approx(2.8842657e-3, rel=1e-6)  # measured, f = 2.5 (a = 2.75)
     # a cell whose transits are longer than the default either way: the ratio is the root
     slow = CompactionTest(CompactionSpec(to_density=0.85, mass_scaling={"target_dt": 4.0 * DEFAULT_TARGET_DT}))
     ratio = slow.time_per_volume_strain(count_contact_mass=True) / slow.time_per_volume_strain(count_contact_mass=False)

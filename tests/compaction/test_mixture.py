@@ -46,8 +46,12 @@ SAME_PHYSICS_RTOL = 1e-12
 #: re-identified on those defaults (h-hard, 2026-12-15) moves it to 2.1542157799618424 (-2.3 %:
 #: its first two rows, the strains this short run reaches, are 7 % lower), density unchanged; the
 #: "active" narrow phase as the default (session 6: skipped slots keep their springs in the
-#: contact-mass rows) to 2.1545118161482026 (+0.014 %).
-SINGLE_MATERIAL_SIGMA_A = 2.1545118161482026
+#: contact-mass rows) to 2.1545118161482026 (+0.014 %). Session 7's compaction defaults (contact
+#: scale 2.5, walls 5, and the table identified on them) move it to 2.091752362236578 (-2.9 %),
+#: density unchanged (measured on this run: the scales alone 2.2802 (+5.8 %: the stiffer walls and
+#: the mass they add, no particle pair closes), the table alone 2.0253 (-6.0 %: its first two rows
+#: 13-15 % lower)).
+SINGLE_MATERIAL_SIGMA_A = 2.091752362236578
 SINGLE_MATERIAL_DENSITY = 0.5170159194434132
 
 

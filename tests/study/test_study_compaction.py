@@ -129,7 +129,9 @@ def test_study_runs_each_distinct_setting_once_and_writes_the_plot(monkeypatch, 
     assert len(calls) == 7 and calls[0] == sc.default_setting()
     assert len(study["rows"]) == 10
     by = {(r["knob"], r["value"]): r for r in study["rows"]}
-    assert by[("penalty_scale", 1.25)]["max_rel_error"] == pytest.approx(1 - 1.0125 / 1.03)
+    # the fake's Sigma_a is (1 + 0.01 f) x a curve: the lowest level f = 1.25 against the most
+    # accurate (the last, f = 5)
+    assert by[("penalty_scale", 1.25)]["max_rel_error"] == pytest.approx(1 - 1.0125 / 1.05)
     assert by[("mesh_size", sc.SHIPPED)]["max_rel_error"] == 0.0
     files = sc.write(study, sc.knob_levels(True), tmp_path)
     assert files["plot"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

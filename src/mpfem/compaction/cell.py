@@ -24,6 +24,7 @@ import numpy as np
 
 from mpfem.compaction.programme import DEFAULT_DENSITY_CAP, DEFAULT_TIME_PER_VOLUME_STRAIN  # noqa: F401
 from mpfem.compaction.config import CELL_KINDS, material_of_label
+from mpfem.compaction.die import DIE_PENALTY_SCALE, DIE_WALL_PENALTY_SCALE
 from mpfem.contact.penalty import DEFAULT_MASTER_STIFFNESS, DEFAULT_NARROW_PHASE
 from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR
 from mpfem.errors import InputError, InstabilityError
@@ -34,20 +35,25 @@ THESIS_PARTICLE = {"E": 1300.0, "nu": 0.35, "density": 1.48e-9}
 #: (Fig. 6-1) chose its law by hand to match its die curve and does not tabulate it; this table
 #: was identified by ``mpfem calibrate hardening --thesis --density-range 0.68,0.97`` (5 rows,
 #: default packing and defaults, 2 workers) on the thesis's own MPFEM closed-die curve (Appendix,
-#: 9 rows, relative density 0.686 -> 0.964), then re-identified twice as the physics moved: after
-#: the walls became mirrors (8 runs, 714 s, rms 0.46 %), and on the issue-15 compaction defaults
-#: (selective mass scaling on, contact scale 1.25, walls 2.5), where that table missed by rms
-#: 2.72 %, max 3.71 %. This is the last (2026-12-15), warm-started from the previous table
-#: (``--config`` with it as [material] hardening), each run ending at the target's last density:
-#: 9 runs, 791 s on 2 loaded cores, rms misfit 0.47 %, max 0.76 %, status converged (docs/fit.md).
-#: Valid to eps_p ~ 0.50 (95 % of the material reaches less by 0.964), constant beyond. The
-#: first three rows are weakly determined by that curve (in its Jacobian, runs 3-7, 5 % on sigma_0,
-#: sigma_1 or sigma_2 alone moved the rms misfit by 0.27, 0.02, 0.28 points, on sigma_3 by 1.40
-#: and sigma_4 by 0.66), so its 17.1 MPa initial yield is no measurement of the single-particle
-#: yield (thesis ch. 3: 45 MPa).
+#: 9 rows, relative density 0.686 -> 0.964), then re-identified as the physics moved: after the
+#: walls became mirrors (8 runs, rms 0.46 %), on the issue-15 compaction defaults (selective
+#: mass scaling, contact scale 1.25, walls 2.5: 9 runs, rms 0.47 %, max 0.76 %), and last
+#: (2026-12-15, session 6) on contact scale 2.5, walls 5 and the "active" narrow phase, where
+#: the previous table missed by rms 4.71 %, max 6.30 %: the same command with ``--config
+#: warm.toml`` holding the previous table as [material] hardening (docs/logs/hard_2026-12-15/),
+#: each run ending at the target's last density: 15 runs, 333 s wall, 278 CPU s on 2 shared
+#: cores, rms misfit 0.43 %, max 0.67 %, status converged (docs/fit.md; log, JSON and the full
+#: precision table in docs/logs/f25_2026-12-15/). Rounded here to 6 digits. Valid to eps_p ~
+#: 0.53 (the 95 % quantile reached by 0.964), constant beyond. The first three rows are weakly
+#: determined by that curve (in the third identification's Jacobian, 5 % on sigma_0, sigma_1 or
+#: sigma_2 alone moved the rms misfit by 0.27, 0.02, 0.28 points, on sigma_3 by 1.40 and
+#: sigma_4 by 0.66), so its 14.9 MPa initial yield is no measurement of the single-particle
+#: yield (thesis ch. 3: 45 MPa). The die cell runs at its own contact scale (compaction.die.
+#: DIE_PENALTY_SCALE 1.25), where the same table gives a softer curve (in the six-wall cell
+#: f = 1.25 lies 2.4-4.5 % below f = 2.5 at rho 0.6-0.85, docs/performance.md "Accuracy check").
 #: It replaces an invented table (``hardening.INITIAL_SHAPE``, rms misfit 20.9 % on the curve).
-THESIS_PARTICLE_HARDENING = ((0.0, 17.1003), (0.0311162, 19.6038), (0.124465, 23.2355), (0.280046, 79.1388),
-                             (0.49786, 196.613))
+THESIS_PARTICLE_HARDENING = ((0.0, 14.9231), (0.0328795, 16.7247), (0.131518, 22.2492), (0.295915, 84.2143),
+                             (0.526072, 174.856))
 #: Default quasi-static control: mass scaling to this increment (s), with the loading time per
 #: unit of |ln(V/V0)| DEFAULT_TIME_PER_VOLUME_STRAIN (compaction.programme). Chosen on the
 #: default packing so that ALLKE/ALLIE stays below 5 % (see docs/compaction.md for the study).
@@ -58,20 +64,22 @@ THESIS_PARTICLE_HARDENING = ((0.0, 17.1003), (0.0311162, 19.6038), (0.124465, 23
 #: and above it the loading time grows with the target (390 wave transits of the mass-scaled
 #: cell, compaction.programme), so 4e-7 s costs the same steps (4 683) for the same curve (0.05 %).
 DEFAULT_TARGET_DT = 2.0e-7
-#: Penalty scale of particle contact in compaction (the walls': below). Contact areas are large and the
-#: pressures moderate (< 3 sigma_y), so a scale near 1 keeps penetrations below ~2 % of the local
-#: element size (p h / (3 K)). With contact-aware selective mass scaling on (below) the springs
-#: no longer cut the increment, so the scale is the smallest of 1, 1.25, 1.5, 2 whose
-#: penetration, overlap and wall penetration are all at or below those of the earlier default
-#: (f = 1 without selective scaling, 12 303 steps at 8.5e-8 s: 11.58 um, 0.421 %, 5.15 um),
-#: measured on the default job (``python benchmarks/bench_penalty.py --runs selective_f1,
-#: selective_f1.25,selective_f1.5,selective_f2``, docs/performance.md "New compaction defaults"):
-#: f = 1 gives 10.88 um, 0.424 % (over), 5.15 um (over); f = 1.25 gives 9.55 um, 0.347 %,
-#: 4.20 um in 4 716 steps at the 2e-7 s target, 1.37x the model's mass added at the contacts,
-#: ALLKE/ALLIE 1.29 %. Against the issue's accuracy check (10 f, walls 20 f, target 5e-8 s,
-#: selective) Sigma_a is -0.7 / -0.5 / -4.0 / -7.0 % at rho 0.6 / 0.7 / 0.8 / 0.85: the 2 %
-#: check is not met (the penalty compliance; f = 1: +1.6 / -3.3 / -6.2 / -9.2 %).
-COMPACTION_PENALTY_SCALE = 1.25
+#: Penalty scale of particle contact in compaction (the walls': below), in the six-wall and
+#: periodic cells (the die cell keeps 1.25: compaction.die.DIE_PENALTY_SCALE). Contact areas are
+#: large and the pressures moderate (< 3 sigma_y), so a scale near 1 keeps penetrations below
+#: ~2 % of the local element size (p h / (3 K)); with contact-aware selective mass scaling on
+#: (below) the springs no longer cut the increment, and the scale sets the curve's accuracy at
+#: no cost in steps. Chosen on the default job against the rigid, quasi-static curve Sigma_rq
+#: (8.48 / 22.04 / 50.98 / 72.79 MPa at rho 0.6 / 0.7 / 0.8 / 0.85: every run of the accuracy
+#: study extrapolated to 1/f -> 0 and 1/N^2 -> 0, ``python benchmarks/bench_penalty.py
+#: --extrapolate``, docs/performance.md "Accuracy check"): at the same 4 716 steps (2e-7 s)
+#: f = 2.5 is +3.2 / +2.0 / -0.8 / -1.7 % (within 2 % at rho >= 0.7, by cancellation of the
+#: loading's inertia, + , and the penalty compliance, -), f = 1.25 (the previous default)
+#: -4.4 / -5.9 % at rho 0.8 / 0.85, f = 4 +3.6 / +4.4 / +1.6 / +0.6 %. At f = 2.5 penetration,
+#: overlap and wall penetration are about half f = 1.25's, 2.85x the model's mass is added at
+#: the contacts (1.37x) and ALLKE/ALLIE is ~2 % (1.3 %): docs/performance.md "Compaction
+#: defaults f = 2.5 (session 7)". The hardening table above was identified at this scale.
+COMPACTION_PENALTY_SCALE = 2.5
 #: Contact-aware selective mass scaling (solver.contact_mass) on the walls and die cells: on
 #: wherever the job is mass-scaled to a target increment (the default DEFAULT_TARGET_DT; off
 #: with ``mass_scaling`` none or a factor, CompactionSpec), so that contact never cuts the
@@ -116,8 +124,11 @@ class CompactionSpec:
     materials: dict | None = None
     friction: float = 0.2
     tau_max: float | None = None
-    contact_penalty_scale: float | None = COMPACTION_PENALTY_SCALE
-    wall_penalty_scale: float | None = COMPACTION_WALL_PENALTY_SCALE
+    #: particle contact's and the walls' penalty scales; None: the cell's defaults
+    #: (COMPACTION_PENALTY_SCALE, COMPACTION_WALL_PENALTY_SCALE; on the die cell
+    #: compaction.die.DIE_PENALTY_SCALE, DIE_WALL_PENALTY_SCALE), set in __post_init__
+    contact_penalty_scale: float | None = None
+    wall_penalty_scale: float | None = None
     #: "geometric" (k = f K A^2 / V, f the scales above) or "mass" (k = s m / dt^2 with
     #: s = DEFAULT_MASS_PENALTY_SCALE times the scales above), particles and walls alike
     stiffness: str = "geometric"
@@ -158,6 +169,10 @@ class CompactionSpec:
             raise InputError("--to-stress", "the target axial stress must be positive (MPa)")
         if self.cell not in CELL_KINDS:
             raise InputError("cell.kind", f"unknown cell {self.cell!r}", f"use one of {CELL_KINDS}")
+        if self.contact_penalty_scale is None:
+            self.contact_penalty_scale = DIE_PENALTY_SCALE if self.cell == "die" else COMPACTION_PENALTY_SCALE
+        if self.wall_penalty_scale is None:
+            self.wall_penalty_scale = DIE_WALL_PENALTY_SCALE if self.cell == "die" else COMPACTION_WALL_PENALTY_SCALE
         if self.contact_mass_scaling is None:
             # selective scaling sizes the contact nodes for the mass-scaling target; without one
             # (mass_scaling none or a factor) the user asked for the model's own inertia, and at
@@ -271,8 +286,6 @@ class CompactionTest:
         from mpfem.compaction.programme import (
             CONTACT_MASS_PER_PENALTY_SCALE, COUNT_CONTACT_MASS_IN_TRANSIT, TRANSITS_PER_VOLUME_STRAIN,
             cell_transit_time)
-        from mpfem.contact.penalty import DEFAULT_PENALTY_SCALE
-
         s = self.spec
         if count_contact_mass is None:
             count_contact_mass = COUNT_CONTACT_MASS_IN_TRANSIT
@@ -286,7 +299,7 @@ class CompactionTest:
         if not s.contact_mass_scaling:
             mass = ""
         elif count_contact_mass and s.stiffness == "geometric":
-            f = s.contact_penalty_scale if s.contact_penalty_scale is not None else DEFAULT_PENALTY_SCALE
+            f = s.contact_penalty_scale
             added = CONTACT_MASS_PER_PENALTY_SCALE * f
             transit *= math.sqrt(1.0 + added)
             mass = (f"; counting the {added:.3g}x the model's mass the contacts are expected to add "
@@ -315,8 +328,7 @@ class CompactionTest:
         contact = {"friction": s.friction}
         if s.tau_max is not None:
             contact["tau_max"] = s.tau_max
-        if s.contact_penalty_scale is not None:
-            contact["penalty_scale"] = s.contact_penalty_scale * self._mass_scale_factor()
+        contact["penalty_scale"] = s.contact_penalty_scale * self._mass_scale_factor()
         contact["stiffness"] = s.stiffness
         contact["master_stiffness"] = s.master_stiffness
         contact["narrow_phase"] = s.narrow_phase
@@ -333,14 +345,14 @@ class CompactionTest:
         if self.spec.cell == "periodic":
             return []  # the periodic cell has none (compaction.periodic)
         from mpfem.compaction.programme import ProgrammeMotion
-        from mpfem.contact.walls import DEFAULT_WALL_PENALTY_SCALE, NodeMotion, RigidWall
+        from mpfem.contact.walls import NodeMotion, RigidWall
 
         s = self.spec
         if self.die is not None:
             from mpfem.compaction.die import die_walls
 
             return die_walls(self)
-        scale = (s.wall_penalty_scale or DEFAULT_WALL_PENALTY_SCALE) * self._mass_scale_factor()
+        scale = s.wall_penalty_scale * self._mass_scale_factor()
         walls = []
         near = NodeMotion()  # the six walls see the same nodes: each loops over those near it
         for i in range(3):
@@ -400,9 +412,7 @@ class CompactionTest:
         s = self.spec
         cell = PeriodicCell(self.programme, self.lengths0, s.axial_axis)
         options = {"friction": s.friction, "tau_max": s.tau_max, "master_stiffness": s.master_stiffness,
-                   "narrow_phase": s.narrow_phase}
-        if s.contact_penalty_scale is not None:
-            options["penalty_scale"] = s.contact_penalty_scale
+                   "narrow_phase": s.narrow_phase, "penalty_scale": s.contact_penalty_scale}
         contact = PeriodicContact(ParticleContact(**options), cell.geometry)
         others = [t for t in others if t.name != "contact"]
         control = ProgrammeControl(self.programme, [], self.lengths0, self.solid_volume, contact,

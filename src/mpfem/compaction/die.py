@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from mpfem.compaction.programme import ProgrammeControl
+from mpfem.contact.walls import MIRROR_WALL_SCALE_FACTOR
 from mpfem.errors import InputError
 
 #: Width of each radial-stress sensor band, as a fraction of the current height (two bands
@@ -41,6 +42,21 @@ SENSOR_HEIGHTS = (1.0 / 3.0, 2.0 / 3.0)
 #: history rows whose axial stress lies above this fraction of the final one (the loaded part
 #: of the curve, where the stresses are well above the dynamic noise of the first contacts).
 DIE_ANALYSIS_STRESS_FRACTION = 0.5
+#: The die cell's own particle contact penalty scale, below the six-wall and periodic cells'
+#: (compaction.cell.COMPACTION_PENALTY_SCALE 2.5, walls 5). The punches and the die wall carry
+#: the contact-aware selective mass (solver.contact_mass), which grows with their scale, and the
+#: die's force balance F_T - F_B = wall friction holds up to the compact's momentum rate, which
+#: that mass enters. Measured on the elastic slug of tests/compaction/test_die.py (D = H = 2 mm,
+#: edge 0.25 mm, 2 % axial strain, 150 steps at 2e-7 s, 2026-12-15; its slug_runs at each scale,
+#: numbers in docs/compaction.md "Penalty scales"): at walls 5 the walls add 3.64x the slug's
+#: mass, |F_T - F_B| / F_T = 1.03 % at mu = 0 (claim 1 %) and F_B / F_T is 6.4 % off Janssen's
+#: exp(-4 mu K H / D) at mu = 0.3 (claim 5 %); at walls 2.5 (1.62x): 0.24 % and 3.5 %. Walls 5
+#: without contact mass keep the balance (0.06 %) but their springs cut the increment 4.5x (669
+#: steps) and miss Janssen at mu = 0.3 by 5.3 %, so the die keeps the earlier default (f = 1.25,
+#: walls 2.5 by the mirror rule) rather than walls without contact mass.
+DIE_PENALTY_SCALE = 1.25
+#: The die's punches and die wall: the mirror rule of the six-wall cell (MIRROR_WALL_SCALE_FACTOR).
+DIE_WALL_PENALTY_SCALE = MIRROR_WALL_SCALE_FACTOR * DIE_PENALTY_SCALE
 
 
 class DieGeometry:
@@ -85,10 +101,10 @@ def check_die_programme(steps) -> None:
 def die_walls(test) -> list:
     """[bottom punch, top punch, die wall]: the bottom fixed, the top on the programme."""
     from mpfem.compaction.programme import ProgrammeMotion
-    from mpfem.contact.walls import DEFAULT_WALL_PENALTY_SCALE, CylinderWall, RigidWall
+    from mpfem.contact.walls import CylinderWall, RigidWall
 
     s, die = test.spec, test.die
-    scale = s.wall_penalty_scale or DEFAULT_WALL_PENALTY_SCALE
+    scale = s.wall_penalty_scale
     e = np.zeros(3)
     e[die.axis] = 1.0
     bottom = RigidWall("bottom", test.box_min, e, penalty_scale=scale)

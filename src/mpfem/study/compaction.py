@@ -52,10 +52,10 @@ SHIPPED = "shipped"
 #: 18.8 k), 0.12 mm 27 k tets (1.5x), the cheaper reference of ``quick``.
 FINE_MESH_SIZE = 0.10
 QUICK_FINE_MESH_SIZE = 0.12
-#: Levels that bracket the defaults by a factor 2 (mass scaling, loading time) or about 3 (penalty).
+#: Levels that bracket the defaults by a factor 2 (mass scaling, loading time, penalty).
 TARGET_DT_LEVELS = (4.0e-7, 2.0e-7, 1.0e-7)
 #: The middle penalty level is the shipped default (compaction.cell.COMPACTION_PENALTY_SCALE).
-PENALTY_LEVELS = (0.5, 1.25, 3.0)
+PENALTY_LEVELS = (1.25, 2.5, 5.0)
 #: Relative density within which a run's last output counts as having reached a density.
 REACHED = 1.0e-6
 #: Points of each run's curve kept for the plot.
