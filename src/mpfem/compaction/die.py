@@ -19,6 +19,10 @@ height wide, and over the whole wall (the mean radial stress). The instrumented-
 (``mpfem.fit.die.analyse_die``) runs on the simulated forces and the mean radial stress: the
 Janssen-Walker mean axial stress and the wall friction coefficient it recovers.
 
+Penalty scales: the die cell's own defaults, contact DIE_PENALTY_SCALE 1.25 and walls
+DIE_WALL_PENALTY_SCALE 2.5 (the six-wall cell's are 2.5 and 5; why below and in
+docs/compaction.md "The die cell").
+
 The cell keeps the wall cell's machinery: the programme sees an equivalent square cross-section
 of edge D sqrt(pi) / 2 (the die's area), so its densities and strains are the die's.
 """
