@@ -121,12 +121,13 @@ EARLIER_DEFAULT_CONTACT = {"max_penetration": 11.578e-3, "overlap_volume_fractio
 
 @pytest.mark.slow
 def test_the_default_job_runs_at_its_target_increment_and_penetrates_no_deeper():
-    """Issue 15's claim of the shipped defaults (selective mass scaling on, contact scale 1.25,
-    walls 2.5): `mpfem compact`'s default job (27 granules to rho 0.85, ~20 CPU s) takes every
+    """Issue 15's claim of the shipped defaults (selective mass scaling on, contact scale 2.5,
+    walls 5 since session 7; 1.25 / 2.5 before): `mpfem compact`'s default job (27 granules to rho 0.85, ~20 CPU s) takes every
     increment at the mass-scaling target (its own setting, not a figure of this code: contact never
     cuts it, the summary says "elements"), and its penetration, overlap volume and wall
     penetration stay at or below those of the earlier default, another run whose springs set
-    the increment (measured 9.55 um, 0.347 %, 4.20 um: 17-18 % below, so no tolerance)."""
+    the increment (measured 5.07 um, 0.168 %, 1.86 um: 56-64 % below, so no tolerance; at
+    f = 1.25 9.55 um, 0.347 %, 4.20 um)."""
     from mpfem.compaction.cell import DEFAULT_TARGET_DT
 
     s = CompactionTest(CompactionSpec()).run().summary
