@@ -8,10 +8,10 @@ closed-die curve with this packing (the thesis's Fig. 6-1 is not tabulated):
 
     mpfem calibrate hardening --thesis --density-range 0.68,0.97 --config warm.toml --json --out mpfem-out/ident27
 
-(re-identified on the issue-15 compaction defaults, selective mass scaling on, contact scale
-1.25, walls 2.5, warm-started from the previous table, ``warm.toml``'s [material] hardening;
-each run ends at the target's last density, 0.964: 9 runs, 791 s on 2 loaded cores, rms misfit
-0.47 %, max 0.76 %; docs/fit.md), Coulomb friction 0.2 between particles (Table 6-2), mass
+(re-identified on the session-7 compaction defaults, selective mass scaling on, contact scale
+2.5, walls 5, the "active" narrow phase, warm-started from the previous table, ``warm.toml``'s
+[material] hardening; each run ends at the target's last density, 0.964: 15 runs, 333 s on 2
+loaded cores, rms misfit 0.43 %, max 0.67 %; docs/fit.md), Coulomb friction 0.2 between particles (Table 6-2), mass
 scaling to 2e-7 s. Full mode does not repeat the identification: it runs the identified law
 (the default) and the invented table the first identification started from
 (``hardening.INITIAL_SHAPE``) to 0.97 and prints both against the thesis curve, with the
@@ -28,13 +28,13 @@ Checks: the target relative density is reached (0.97, quick 0.55); energy balanc
 no inverted element (minimum quality > 0); the axial stress rises with density; lateral stress
 below axial; field files written; full mode also quasi-static (ALLKE/ALLIE < 5 % over the
 second half); full mode also the thesis curve (max misfit of the default law <= 5 %, the
-identification's acceptance). Measured with the table re-identified on the issue-15 defaults
-(nodal master stiffness, selective mass scaling on, contact scale 1.25, walls 2.5) on two
-shared cores (load 8-10, 2026-12-15): quick 14 s (1 451 steps), full 83 s (5 706 steps at the
-2e-7 s target) plus 60 s for the invented-law run, 46 CPU s in all; misfit against the thesis
-rms 0.50 %, max 0.78 % (to 0.97; the identification's own runs, to 0.964, 0.47 / 0.76 %). The
-previous table gave rms 2.72 %, max 3.71 % on these defaults, and 0.51 / 0.90 % before them
-(15 345 steps).
+identification's acceptance). Measured with the table re-identified on the session-7 defaults
+(nodal master stiffness, selective mass scaling on, contact scale 2.5, walls 5) on two shared
+cores (load ~5, session 7): quick 17 s (1 451 steps), full 30 s (5 744 steps at the 2e-7 s
+target) plus 30 s for the invented-law run, 34 CPU s in all; misfit against the thesis rms
+0.43 %, max 0.71 % (to 0.97; the identification's own runs, to 0.964, 0.43 / 0.67 %). The
+third table gave 0.50 / 0.78 % on the issue-15 defaults (contact 1.25, walls 2.5), the second
+2.72 / 3.71 % there and 0.51 / 0.90 % before them (15 345 steps).
 """
 
 from __future__ import annotations
