@@ -72,13 +72,16 @@ DEFAULT_TARGET_DT = 2.0e-7
 #: no cost in steps. Chosen on the default job against the rigid, quasi-static curve Sigma_rq
 #: (8.48 / 22.04 / 50.98 / 72.79 MPa at rho 0.6 / 0.7 / 0.8 / 0.85: every run of the accuracy
 #: study extrapolated to 1/f -> 0 and 1/N^2 -> 0, ``python benchmarks/bench_penalty.py
-#: --extrapolate``, docs/performance.md "Accuracy check"): at the same 4 716 steps (2e-7 s)
-#: f = 2.5 is +3.2 / +2.0 / -0.8 / -1.7 % (within 2 % at rho >= 0.7, by cancellation of the
+#: --extrapolate``, docs/performance.md "Accuracy check"; its rows and Sigma_rq were made with
+#: the second hardening table, and so are these errors): at the same 4 716 steps (2e-7 s)
+#: f = 2.5 is +3.2 / +2.0 / -0.8 / -1.7 % (+2.7 / +1.7 / -0.7 / -1.8 % rerun in session 7;
+#: within 2 % at rho >= 0.7, 2.9 % against its own 10 f reference; by cancellation of the
 #: loading's inertia, + , and the penalty compliance, -), f = 1.25 (the previous default)
 #: -4.4 / -5.9 % at rho 0.8 / 0.85, f = 4 +3.6 / +4.4 / +1.6 / +0.6 %. At f = 2.5 penetration,
-#: overlap and wall penetration are about half f = 1.25's, 2.85x the model's mass is added at
-#: the contacts (1.37x) and ALLKE/ALLIE is ~2 % (1.3 %): docs/performance.md "Compaction
-#: defaults f = 2.5 (session 7)". The hardening table above was identified at this scale.
+#: overlap and wall penetration are about half f = 1.25's (default job: 5.07 um, 0.168 %,
+#: 1.86 um against 9.09 um, 0.338 %, 3.99 um), 2.85x the model's mass is added at the contacts
+#: (1.37x), ALLKE/ALLIE is 2.06 % (1.34 %), the same 4 716 steps: docs/performance.md
+#: "Compaction defaults f = 2.5 (session 7)". The hardening table above was identified at this scale.
 COMPACTION_PENALTY_SCALE = 2.5
 #: Contact-aware selective mass scaling (solver.contact_mass) on the walls and die cells: on
 #: wherever the job is mass-scaled to a target increment (the default DEFAULT_TARGET_DT; off
