@@ -277,7 +277,21 @@ class CompactionTest:
         from mpfem.compaction.programme import Programme
 
         return Programme(self.steps, self.rd0, self.spec.E, self.spec.axial_axis, plain=self.spec.steps is None,
-                         time_per_volume_strain=self.time_per_volume_strain())
+                         time_per_volume_strain=self.time_per_volume_strain(),
+                         probe_inertia_factor=self.probe_inertia_factor())
+
+    def probe_inertia_factor(self) -> float:
+        """How much longer the moduli probe's stages are than the plain transits
+        (Programme.probe_times): sqrt(1 + a) with selective mass scaling on and geometric
+        springs, a = CONTACT_MASS_PER_PENALTY_SCALE x the contact penalty scale, the mass the
+        contacts are expected to add (2.75 at the shipped 2.5); 1 otherwise (the periodic cell's
+        default: its probe keeps its bits)."""
+        from mpfem.compaction.programme import CONTACT_MASS_PER_PENALTY_SCALE
+
+        s = self.spec
+        if not s.contact_mass_scaling or s.stiffness != "geometric":
+            return 1.0
+        return math.sqrt(1.0 + CONTACT_MASS_PER_PENALTY_SCALE * s.contact_penalty_scale)
 
     def time_per_volume_strain(self, count_contact_mass: bool | None = None) -> float:
         """Default loading time per unit strain (s): DEFAULT_TIME_PER_VOLUME_STRAIN, or

@@ -329,10 +329,14 @@ class Programme:
     the cell's wall strains at any time of the run (a finished programme holds its strains)."""
 
     def __init__(self, steps: list[ProgrammeStep], rd0: float, E_solid: float, axial_axis: int = 2,
-                 plain: bool = False, time_per_volume_strain: float = DEFAULT_TIME_PER_VOLUME_STRAIN):
+                 plain: bool = False, time_per_volume_strain: float = DEFAULT_TIME_PER_VOLUME_STRAIN,
+                 probe_inertia_factor: float = 1.0):
         """``plain``: a one-step run from the command line (messages name --options);
-        ``time_per_volume_strain`` (s): the default loading time per unit strain of a step."""
+        ``time_per_volume_strain`` (s): the default loading time per unit strain of a step;
+        ``probe_inertia_factor``: the probe's stages are this many times longer (sqrt(1 + a),
+        a the mass selective mass scaling is expected to add: ``probe_times``)."""
         self.time_per_volume_strain = float(time_per_volume_strain)
+        self.probe_inertia_factor = float(probe_inertia_factor)
         self.steps = steps
         self.plain = plain
         self.rd0 = float(rd0)
@@ -411,8 +415,15 @@ class Programme:
     def probe_times(self) -> tuple[float, float]:
         """(ramp, hold) time (s) of one probe stage: PROBE_RAMP_TRANSITS and PROBE_HOLD_TRANSITS
         wave transits, a transit bounded by the loading time per unit strain over
-        TRANSITS_PER_VOLUME_STRAIN (equal in a large cell, longer than a transit in a small one)."""
-        transit = self.time_per_volume_strain / TRANSITS_PER_VOLUME_STRAIN
+        TRANSITS_PER_VOLUME_STRAIN (equal in a large cell, longer than a transit in a small one),
+        times ``probe_inertia_factor``: with selective mass scaling the contact zones carry the
+        mass a (over the model's) that the contacts are expected to add, and a wave crosses the
+        cell sqrt(1 + a) times slower. Measured (one elastic sphere, sc, walls cell, contact 2.5,
+        walls 5, 2.28x the mass added by the probe; tests/compaction/test_moduli.py): bulk
+        response 1258 MPa, asymmetry 2.0 %, relaxation 1.0 % with stages of the plain transits,
+        1508 MPa, 0.42 %, 1.7e-4 with sqrt(1 + 2.28) = 1.81x, the same 1508 MPa with 2.5x and
+        4x, and without selective scaling (springs-limited increment)."""
+        transit = self.probe_inertia_factor * self.time_per_volume_strain / TRANSITS_PER_VOLUME_STRAIN
         return PROBE_RAMP_TRANSITS * transit, PROBE_HOLD_TRANSITS * transit
 
     @property
