@@ -160,7 +160,11 @@ def test_simple_cubic_sphere_periodic_probe_matches_the_wall_probe():
     1.25, walls 2.5, selective mass scaling on the walls, off on the periodic cell): bulk 1388 /
     1355 (2.4 %), mean diagonal 328 / 319 (2.9 %), mean off-diagonal 67.4 / 66.4 (1.4 %); with
     selective scaling on the periodic cell too its bulk is 1234 (12.5 %, compaction.cell
-    PERIODIC_CONTACT_MASS_SCALING). The frictionless sphere spins up in both cells
+    PERIODIC_CONTACT_MASS_SCALING). With the session-7 defaults (contact 2.5, walls 5; the probe's
+    stages sqrt(1 + a) longer with selective scaling, CompactionTest.probe_inertia_factor):
+    bulk 1508 / 1573 (4.1 %), mean diagonal 349 / 358 (2.5 %), mean off-diagonal 76.7 / 82.8
+    (7.4 %), asymmetry 0.41 % / 0.13 %; with the plain stages the walls' probe did not settle
+    (bulk 1258, asymmetry 2.0 %). The frictionless sphere spins up in both cells
     during the loading (a free rotation, driven by the faceted caps), so the state probed is one
     of many; the margin of the bulk claim is small (docs/compaction.md)."""
     _assert_probes_match(_sphere_probe("walls"), _sphere_probe("periodic"))
