@@ -70,14 +70,14 @@ DEFAULT_TARGET_DT = 2.0e-7
 #: ~2 % of the local element size (p h / (3 K)); with contact-aware selective mass scaling on
 #: (below) the springs no longer cut the increment, and the scale sets the curve's accuracy at
 #: no cost in steps. Chosen on the default job against the rigid, quasi-static curve Sigma_rq
-#: (8.48 / 22.04 / 50.98 / 72.79 MPa at rho 0.6 / 0.7 / 0.8 / 0.85: every run of the accuracy
-#: study extrapolated to 1/f -> 0 and 1/N^2 -> 0, ``python benchmarks/bench_penalty.py
-#: --extrapolate``, docs/performance.md "Accuracy check"; its rows and Sigma_rq were made with
-#: the second hardening table, and so are these errors): at the same 4 716 steps (2e-7 s)
-#: f = 2.5 is +3.2 / +2.0 / -0.8 / -1.7 % (+2.7 / +1.7 / -0.7 / -1.8 % rerun in session 7;
-#: within 2 % at rho >= 0.7, 2.9 % against its own 10 f reference; by cancellation of the
-#: loading's inertia, + , and the penalty compliance, -), f = 1.25 (the previous default)
-#: -4.4 / -5.9 % at rho 0.8 / 0.85, f = 4 +3.6 / +4.4 / +1.6 / +0.6 %. At f = 2.5 penetration,
+#: (every run of the accuracy study extrapolated to 1/f -> 0 and 1/N^2 -> 0, ``python
+#: benchmarks/bench_penalty.py --extrapolate``, docs/performance.md "Accuracy check"), first on
+#: the second hardening table (f = 2.5 +3.2 / +2.0 / -0.8 / -1.7 % at rho 0.6 / 0.7 / 0.8 /
+#: 0.85, f = 1.25 -4.4 / -5.9 % at rho 0.8 / 0.85), then rerun on the shipped table (session 7,
+#: docs/logs/acc_2026-12-15_s7): f = 2.5 +1.7 / +2.1 / +0.0 / -0.7 %, f = 1.25 -0.9 / -1.3 / -3.1 /
+#: -4.4 % (with a 1/N inertia term instead: +6.1 / +6.2 / +2.5 / +1.4 %; against its own 10 f
+#: reference 5.2 %: the issue's 2 % check is not met as written; docs/performance.md "The 2 %
+#: check on the shipped table"), at the same 4 716 steps (2e-7 s). At f = 2.5 penetration,
 #: overlap and wall penetration are about half f = 1.25's (default job: 5.07 um, 0.168 %,
 #: 1.86 um against 9.09 um, 0.338 %, 3.99 um), 2.85x the model's mass is added at the contacts
 #: (1.37x), ALLKE/ALLIE is 2.06 % (1.34 %), the same 4 716 steps: docs/performance.md
@@ -280,25 +280,29 @@ class CompactionTest:
                          time_per_volume_strain=self.time_per_volume_strain(),
                          probe_inertia_factor=self.probe_inertia_factor())
 
-    def probe_inertia_factor(self) -> float:
-        """How much longer the moduli probe's stages are than the plain transits
-        (Programme.probe_times): sqrt(1 + a) with selective mass scaling on and geometric
-        springs, a = CONTACT_MASS_PER_PENALTY_SCALE x the contact penalty scale, the mass the
-        contacts are expected to add (2.75 at the shipped 2.5); 1 otherwise (the periodic cell's
-        default: its probe keeps its bits)."""
+    def expected_contact_mass(self) -> float:
+        """a, the mass (over the mass-scaled model's) the contacts are expected to add during the
+        run: CONTACT_MASS_PER_PENALTY_SCALE x the contact penalty scale with selective mass
+        scaling on and geometric springs (2.75 at the shipped 2.5), 0 otherwise. A wave crosses
+        the cell sqrt(1 + a) times slower (the probe's stages, the counted-transit rule)."""
         from mpfem.compaction.programme import CONTACT_MASS_PER_PENALTY_SCALE
 
         s = self.spec
         if not s.contact_mass_scaling or s.stiffness != "geometric":
-            return 1.0
-        return math.sqrt(1.0 + CONTACT_MASS_PER_PENALTY_SCALE * s.contact_penalty_scale)
+            return 0.0
+        return CONTACT_MASS_PER_PENALTY_SCALE * s.contact_penalty_scale
+
+    def probe_inertia_factor(self) -> float:
+        """How much longer the moduli probe's stages are than the plain transits
+        (Programme.probe_times): sqrt(1 + a), a = ``expected_contact_mass`` (1 without selective
+        scaling: the periodic cell's default probe keeps its bits)."""
+        return math.sqrt(1.0 + self.expected_contact_mass())
 
     def time_per_volume_strain(self, count_contact_mass: bool | None = None) -> float:
         """Default loading time per unit strain (s): DEFAULT_TIME_PER_VOLUME_STRAIN, or
         TRANSITS_PER_VOLUME_STRAIN wave transits of the (mass-scaled) cell if longer (a larger
         cell); with ``count_contact_mass`` (default COUNT_CONTACT_MASS_IN_TRANSIT) and selective
-        mass scaling on, the transit is sqrt(1 + a) times longer, a the mass the contacts are
-        expected to add (CONTACT_MASS_PER_PENALTY_SCALE times the contact penalty scale);
+        mass scaling on, the transit is sqrt(1 + a) times longer, a = ``expected_contact_mass``;
         ``loading_time_rule`` says which and why."""
         from mpfem.compaction.programme import (
             CONTACT_MASS_PER_PENALTY_SCALE, COUNT_CONTACT_MASS_IN_TRANSIT, TRANSITS_PER_VOLUME_STRAIN,
@@ -316,11 +320,11 @@ class CompactionTest:
         if not s.contact_mass_scaling:
             mass = ""
         elif count_contact_mass and s.stiffness == "geometric":
-            f = s.contact_penalty_scale
-            added = CONTACT_MASS_PER_PENALTY_SCALE * f
+            added = self.expected_contact_mass()
             transit *= math.sqrt(1.0 + added)
             mass = (f"; counting the {added:.3g}x the model's mass the contacts are expected to add "
-                    f"(CONTACT_MASS_PER_PENALTY_SCALE {CONTACT_MASS_PER_PENALTY_SCALE:g} x contact scale {f:g})")
+                    f"(CONTACT_MASS_PER_PENALTY_SCALE {CONTACT_MASS_PER_PENALTY_SCALE:g} x contact scale "
+                    f"{s.contact_penalty_scale:g})")
         else:
             mass = "; the mass added at the contacts is not counted"
         by_transits = TRANSITS_PER_VOLUME_STRAIN * transit
