@@ -131,7 +131,7 @@ def passes(mesh_kind: str, n_tets: int, rounds: int) -> dict:
     from mpfem.perf.elements import _copy_state, bare_steps
     from mpfem.solver import _kernels as kernels
     from mpfem.solver.model import new_state
-    from mpfem.solver.terms import InternalForce
+    from mpfem.solver.terms import BOUND_BLOCK, InternalForce
 
     model, dt = _j2_anp_model(mesh_kind, n_tets)
     geo, tab, top, rho = model.geometry, model.tables, model.topology, model.masses.elem_rho
@@ -149,11 +149,14 @@ def passes(mesh_kind: str, n_tets: int, rounds: int) -> dict:
         sv_start = sv.copy()
         stepped = _copy_state(state)
 
+        n_blocks = -(-model.n_elements // BOUND_BLOCK)
+        bound_low, bound_at = np.empty(n_blocks), np.empty((n_blocks, 2), dtype=np.int64)
+
         def j2():
             sv[:] = sv_start
             kernels.j2_forces(g.elem_start, g.elem_stop, geo.tets, s.x, s.v, dt, geo.volume0, tab.elem_mat,
                               tab.mat_K, tab.mat_mu, tab.hard_eps, tab.hard_sig, tab.hard_slope, tab.hard_n, rho,
-                              b1, b2, 1, s.pressure, sv, s.fe, s.elem_dt, s.w_visc)
+                              b1, b2, 1, s.pressure, sv, s.fe, s.elem_dt, s.w_visc, BOUND_BLOCK, bound_low, bound_at)
 
         fns = {
             "element_volumes": lambda: kernels.element_volumes(g.elem_start, g.elem_stop, geo.tets, s.x, s.vol_cur),

@@ -23,8 +23,8 @@ the history's solid volume (numba pass) against the numpy expression it replaced
 centroids of ``particle_measures`` against ``x[tets].mean(axis=1)``; the summary's smallest
 element quality (``simulation._min_quality``: the element-parallel ``quality_parts`` against the
 numpy expression it replaced) and its reference element bound (kept by the ``Simulation``
-against ``element_stable_increments()`` again); the element bound of the step, block-parallel
-(``_kernels.min_increment_blocks``) against the serial scan; and the element forces at that
+against ``element_stable_increments()`` again); the element bound of the step, combined from the
+blocks the element kernels scanned (``_kernels.combined_bound``) against the serial scan; and the element forces at that
 state for scale. Each pair is checked for the same bits first. ``--ab-threads 2`` runs the
 comparison (not the job before it) on 2 threads.
 
@@ -69,7 +69,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import statistics
 import time
@@ -149,7 +148,7 @@ def profile(threads: int, max_steps: int) -> dict:
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     timers: dict = {}
     for name in ("j2_forces", "elastic_forces", "element_volumes", "nodal_pressures", "gather_internal", "kick_drift",
-                 "min_increment"):
+                 "min_increment", "combined_bound"):
         _wrap(solver_kernels, name, timers)
     _wrap(terms, "stable_increment", timers, "increment_estimate")
     _wrap(simulation, "penalty_increment", timers)
@@ -191,8 +190,6 @@ def ab(at_step: int, threads: int = 1) -> dict:
     from mpfem.compaction.programme import current_solid_volume
     from mpfem.solver import _kernels as solver_kernels
     from mpfem.solver.simulation import _min_quality, _min_quality_numpy, penalty_increment
-    from mpfem.solver.terms import BOUND_BLOCK
-
     holder: dict = {}
     _job(1, at_step, holder).run()
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
@@ -251,8 +248,8 @@ def ab(at_step: int, threads: int = 1) -> dict:
     def bound_serial():
         return solver_kernels.min_increment(state.elem_dt)
 
-    def bound_blocks():
-        return solver_kernels.min_increment_blocks(state.elem_dt, BOUND_BLOCK)
+    def bound_blocks():  # the blocks of the last element pass (elements() below, run first)
+        return solver_kernels.combined_bound(state.elem_dt, sim.internal._bound_low, sim.internal._bound_at)
 
     def elements():
         sim.internal.apply(model, state)
@@ -358,18 +355,17 @@ def whole_step_ab(n_tets: int, threads: list[int]) -> dict:
     import numba
 
     import mpfem.solver.simulation as simulation
-    import mpfem.solver.terms as terms
     from mpfem.contact.walls import RigidWall
     from mpfem.perf.elements import build_mesh_model, gmsh_cube
     from mpfem.solver.simulation import Simulation
 
     model, _ = build_mesh_model("j2_tet4_anp", gmsh_cube(n_tets))
     X = model.geometry.X
-    after_quality, after_bound = simulation._min_quality, terms.PARALLEL_BOUND_ELEMENTS
+    after_quality = simulation._min_quality
 
     def variant(before: bool, sim) -> None:
         simulation._min_quality = simulation._min_quality_numpy if before else after_quality
-        terms.PARALLEL_BOUND_ELEMENTS = math.inf if before else after_bound
+        sim.internal.block_bound = not before
         if before:
             sim._element_bound0 = None  # computed again at every summary, as before
 
@@ -412,7 +408,7 @@ def whole_step_ab(n_tets: int, threads: list[int]) -> dict:
                             for name, (w, c) in samples.items()}
             rows[str(t)]["same_bits"] = bool(np.array_equal(a.x, b.x))
     finally:
-        simulation._min_quality, terms.PARALLEL_BOUND_ELEMENTS = after_quality, after_bound
+        simulation._min_quality = after_quality
     return {"tets": model.n_elements, "threads": rows, "loadavg": list(os.getloadavg())}
 
 

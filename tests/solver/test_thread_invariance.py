@@ -147,15 +147,16 @@ def test_min_quality_kernel_has_the_bits_of_the_numpy_expression():
         assert np.array_equal(l_rms, np.sqrt(np.mean(np.einsum("ijk,ijk->ij", d, d), axis=1)))
 
 
-def test_block_parallel_element_bound_is_the_serial_scan():
-    """``min_increment_blocks`` returns the serial ``min_increment``'s (increment, element, first
+def test_element_bound_of_the_blocks_is_the_serial_scan():
+    """``combined_bound`` over blocks (each block scanned on its own, as the element kernels do
+    at the end of each block) returns the serial ``min_increment``'s (increment, element, first
     invalid element) exactly: ties (the first element of the smallest wins), an invalid element
     (negative, zero, NaN, inf; the first one wins) in any block, block sizes that do and do not
     divide the count."""
     from mpfem.solver import _kernels
 
     rng = np.random.default_rng(3)
-    for m in (1, 5, 4096, 10_000, 50_001):
+    for m in (1, 5, 256, 10_000, 50_001):
         base = rng.uniform(1e-8, 2e-8, m)
         base[rng.integers(0, m, 3)] = 1e-8  # ties at the minimum
         cases = [base]
@@ -164,10 +165,43 @@ def test_block_parallel_element_bound_is_the_serial_scan():
             c[rng.integers(0, m, 2)] = bad
             cases.append(c)
         for c in cases:
-            for block in (1, 7, 4096):
-                assert _kernels.min_increment_blocks(c, block) == _kernels.min_increment(c) or (
-                    np.isnan(_kernels.min_increment(c)[0]) and
-                    _kernels.min_increment_blocks(c, block)[1:] == _kernels.min_increment(c)[1:])
+            for block in (1, 7, 256, 4096):
+                n = -(-m // block)
+                low, at = np.empty(n), np.empty((n, 2), dtype=np.int64)
+                for b in range(n):
+                    lo = b * block
+                    d, w, bad = _kernels.min_increment(c[lo:lo + block])
+                    low[b], at[b] = (np.inf, (lo + w, lo + bad)) if bad >= 0 else (d, (lo + w, -1))
+                got, want = _kernels.combined_bound(c, low, at), _kernels.min_increment(c)
+                assert got[1:] == want[1:] and (got[0] == want[0] or (np.isnan(got[0]) and np.isnan(want[0])))
+
+
+def test_element_kernels_bound_is_the_serial_scan_of_their_increments():
+    """The element bound the force kernels find block by block (``InternalForce.stable_dt``) is
+    the serial scan of the increments they wrote (``block_bound=False``), on a model of two
+    element groups (an elastic and a J2 part) before and after an element is inverted."""
+    from mpfem.material import J2, Elastic
+    from mpfem.mesh.primitives import box
+    from mpfem.solver.model import PartInput, build_model, new_state
+    from mpfem.solver.terms import BOUND_BLOCK, InternalForce
+
+    model = build_model([PartInput("a", box((1.0, 1.0, 1.0), (8, 8, 8)), Elastic(E=200e3, nu=0.3, density=7.8e-9)),
+                         PartInput("b", box((1.0, 1.0, 1.0), (8, 8, 8), origin=(2.0, 0.0, 0.0)), J2(E=200e3, nu=0.3, density=7.8e-9, hardening=[(0.0, 250.0)]))],
+                        bulk_viscosity=(0.06, 1.2))
+    assert len(model.groups) == 2 and model.n_elements > 2 * BOUND_BLOCK
+    rng = np.random.default_rng(5)
+    state = new_state(model)
+    state.dt = 1e-8
+    state.x += 1e-3 * rng.standard_normal(state.x.shape)
+    blocks, serial = InternalForce(global_estimate=False), InternalForce(global_estimate=False, block_bound=False)
+    for inverted in (None, model.n_elements - 3, 5):
+        if inverted is not None:
+            a, b = model.geometry.tets[inverted, :2]
+            state.x[[a, b]] = state.x[[b, a]]  # swap two corners: J < 0
+        blocks.apply(model, state)
+        serial.apply(model, state)
+        assert blocks.stable_dt(state) == serial.stable_dt(state)
+        assert (serial.stable_dt(state)[2] >= 0) == (inverted is not None)
 
 
 def _threads_in_worker():

@@ -6,8 +6,9 @@ v = rate diag(-1, 1/2, 1/2) (X - centre), so J2 elements yield during the warm-u
 steps mix plastic loading, elastic unloading and wave reflections from the free faces. A timed
 step is the bare element update the solver does every increment::
 
-    InternalForce.apply   (element passes of the formulation + node-parallel CSR gather)
-    min_increment         (stable increment of the next step: the element bound)
+    InternalForce.apply   (element passes of the formulation, each block of elements ending with
+                          the scan of its increments, + node-parallel CSR gather)
+    combined_bound        (stable increment of the next step: the element bound of the blocks)
     kick_drift            (central-difference velocity and position update)
 
 so node gather and update are included. The solver's global increment estimate

@@ -347,22 +347,60 @@ def _elastic_element(e, tets, x, v, dt, inv_dt, volume0, dref_inv, elem_mat, mat
 
 @nb.njit(**HOT_LOOP)
 def j2_forces(e0, e1, tets, x, v, dt, volume0, elem_mat, mat_K, mat_mu, hard_eps, hard_sig, hard_slope,
-              hard_n, elem_rho, b1, b2, p_source, pressure, statevars, fe, elem_dt, w_visc):
-    """J2 elements e0 <= e < e1: stress update, forces into fe, stable increments into elem_dt."""
+              hard_n, elem_rho, b1, b2, p_source, pressure, statevars, fe, elem_dt, w_visc, block, bound_low,
+              bound_at):
+    """J2 elements e0 <= e < e1: stress update, forces into fe, stable increments into elem_dt,
+    and the element bound of each block of ``block`` elements (``_block_bound``)."""
     inv_dt = 1.0 / dt if dt > 0.0 else 0.0
-    for e in prange(e0, e1):
-        _j2_element(e, e - e0, tets, x, v, dt, inv_dt, volume0, elem_mat, mat_K, mat_mu, hard_eps, hard_sig,
-                    hard_slope, hard_n, elem_rho, b1, b2, p_source, pressure, statevars, fe, elem_dt, w_visc)
+    for b in prange(bound_low.shape[0]):
+        lo = e0 + b * block
+        hi = min(lo + block, e1)
+        for e in range(lo, hi):
+            _j2_element(e, e - e0, tets, x, v, dt, inv_dt, volume0, elem_mat, mat_K, mat_mu, hard_eps, hard_sig,
+                        hard_slope, hard_n, elem_rho, b1, b2, p_source, pressure, statevars, fe, elem_dt, w_visc)
+        _block_bound(elem_dt, lo, hi, b, bound_low, bound_at)
 
 
 @nb.njit(**HOT_LOOP)
 def elastic_forces(e0, e1, tets, x, v, dt, volume0, dref_inv, elem_mat, mat_K, mat_mu, elem_rho, b1, b2,
-                   p_source, pressure, fe, elem_dt, w_visc):
-    """Elastic elements e0 <= e < e1: forces into fe, stable increments into elem_dt."""
+                   p_source, pressure, fe, elem_dt, w_visc, block, bound_low, bound_at):
+    """Elastic elements e0 <= e < e1: forces into fe, stable increments into elem_dt, and the
+    element bound of each block of ``block`` elements (``_block_bound``)."""
     inv_dt = 1.0 / dt if dt > 0.0 else 0.0
-    for e in prange(e0, e1):
-        _elastic_element(e, tets, x, v, dt, inv_dt, volume0, dref_inv, elem_mat, mat_K, mat_mu, elem_rho, b1, b2,
-                         p_source, pressure, fe, elem_dt, w_visc)
+    for b in prange(bound_low.shape[0]):
+        lo = e0 + b * block
+        hi = min(lo + block, e1)
+        for e in range(lo, hi):
+            _elastic_element(e, tets, x, v, dt, inv_dt, volume0, dref_inv, elem_mat, mat_K, mat_mu, elem_rho,
+                             b1, b2, p_source, pressure, fe, elem_dt, w_visc)
+        _block_bound(elem_dt, lo, hi, b, bound_low, bound_at)
+
+
+@nb.njit(cache=True, inline="always")
+def _scan_increments(elem_dt, lo, hi):
+    """(smallest increment, its element, first bad element or -1) of elements lo <= e < hi, in
+    order: the first element of the smallest increment (strict <); a bad element (increment
+    negative, zero, NaN or inf) ends the scan."""
+    best = math.inf
+    where = -1
+    for e in range(lo, hi):
+        d = elem_dt[e]
+        if not (d > 0.0) or not math.isfinite(d):
+            return d, e, e
+        if d < best:
+            best = d
+            where = e
+    return best, where, -1
+
+
+@nb.njit(cache=True, inline="always")
+def _block_bound(elem_dt, lo, hi, b, bound_low, bound_at):
+    """Block b's element bound into bound_low[b] (s) and bound_at[b] = (its element, first bad
+    element or -1): the scan of the block's increments just written, still in the cache."""
+    low, where, bad = _scan_increments(elem_dt, lo, hi)
+    bound_low[b] = math.inf if bad >= 0 else low
+    bound_at[b, 0] = where
+    bound_at[b, 1] = bad
 
 
 @nb.njit(**HOT_LOOP)
@@ -424,17 +462,27 @@ def kick_drift(force, inv_mass, v, x, dt_kick, dt_drift):
 
 @nb.njit(cache=True)
 def min_increment(elem_dt):
-    """(smallest element increment, its element, first bad element or -1). A bad element is one
-    whose increment is negative (inverted) or not finite."""
+    """(smallest element increment, its element, first bad element or -1), the serial scan of
+    every element in order. A bad element is one whose increment is negative (inverted), zero or
+    not finite."""
+    return _scan_increments(elem_dt, 0, elem_dt.shape[0])
+
+
+@nb.njit(cache=True)
+def combined_bound(elem_dt, bound_low, bound_at):
+    """``min_increment``'s three numbers from the blocks' bounds (``_block_bound``; blocks in
+    element order): the first bad element is in the first block that has one, and the strict
+    ``<`` keeps the first block of the smallest increment, whose element is the first of it
+    there, so the result is the serial scan's on any thread count and block size."""
     best = math.inf
     where = -1
-    for e in range(elem_dt.shape[0]):
-        d = elem_dt[e]
-        if not (d > 0.0) or not math.isfinite(d):
-            return d, e, e
-        if d < best:
-            best = d
-            where = e
+    for b in range(bound_low.shape[0]):
+        bad = bound_at[b, 1]
+        if bad >= 0:
+            return elem_dt[bad], bad, bad
+        if bound_low[b] < best:
+            best = bound_low[b]
+            where = bound_at[b, 0]
     return best, where, -1
 
 
@@ -747,34 +795,3 @@ def quality_parts(tets, x, c, scaled_volume, l_rms):
         s = s + _length2(ex, ey, ez)
         s = s + _length2(fx, fy, fz)
         l_rms[e] = math.sqrt(s / 6.0)
-
-
-@nb.njit(cache=True, parallel=True)
-def min_increment_blocks(elem_dt, block):
-    """``min_increment``'s three numbers, ``min_increment`` run on the blocks of ``block``
-    elements in parallel and their results combined in block order: the first invalid element is in the first block
-    that has one, and the strict ``<`` keeps the first element of the smallest increment, so the
-    result is that of the serial scan on any thread count."""
-    m = elem_dt.shape[0]
-    n_blocks = (m + block - 1) // block
-    best = np.full(n_blocks, np.inf)
-    where = np.full(n_blocks, -1, dtype=np.int64)
-    bad = np.full(n_blocks, -1, dtype=np.int64)
-    for b in prange(n_blocks):
-        lo = b * block
-        low, w, first_bad = min_increment(elem_dt[lo:min(lo + block, m)])
-        if first_bad >= 0:
-            bad[b] = lo + first_bad
-        else:
-            best[b] = low
-            where[b] = lo + w
-    low = math.inf
-    w = -1
-    for b in range(n_blocks):
-        if bad[b] >= 0:
-            e = bad[b]
-            return elem_dt[e], e, e
-        if best[b] < low:
-            low = best[b]
-            w = where[b]
-    return low, w, -1

@@ -23,20 +23,18 @@ from __future__ import annotations
 
 from typing import Protocol
 
-import numba
 import numpy as np
 
 from mpfem.solver import _kernels as kernels
 from mpfem.solver.increment import stable_increment
 from mpfem.solver.model import Model, State
 
-#: From this many elements on, and on more than one thread, the element bound (the smallest
-#: element increment) is found block-parallel (``_kernels.min_increment_blocks``, the serial
-#: scan's result): below, a parallel launch costs more than the serial scan (23 us at 18 771
-#: elements; the blocks 31 us on one thread, ``benchmarks/bench_hot.py --ab``).
-PARALLEL_BOUND_ELEMENTS = 20_000
-#: Elements per block of that scan.
-BOUND_BLOCK = 4096
+#: Elements per block of the element bound: each block of the element kernels' prange ends by
+#: scanning its own increments while they are in the cache (``_kernels._block_bound``), and
+#: ``_kernels.combined_bound`` combines the blocks. Small enough that the blocks split evenly
+#: over two threads on the smallest compaction models (74 blocks at 18,771 elements); the result
+#: is the serial scan's for any block size.
+BOUND_BLOCK = 256
 
 
 class Term(Protocol):
@@ -71,35 +69,62 @@ class InternalForce:
 
     name = "internal"
 
-    def __init__(self, global_estimate: bool = True):
+    def __init__(self, global_estimate: bool = True, block_bound: bool = True):
         self.global_estimate = global_estimate
+        #: False: the element bound is the serial scan of state.elem_dt (the reference path)
+        self.block_bound = block_bound
         self._model: Model | None = None
+        self._bound_low = np.zeros(0)  # (blocks,) smallest increment of each block, s
+        self._bound_at = np.zeros((0, 2), dtype=np.int64)  # (blocks, 2) its element, first bad element
+        self._group_blocks: list[tuple[int, int]] = []  # each group's slice of the blocks
+        self._bound_of: tuple | None = None  # (state.elem_dt, step) the blocks were found on
 
     def apply(self, model: Model, state: State) -> None:
-        self._model = model
+        if self._model is not model:
+            self._bind_blocks(model)
         b1, b2 = model.bulk_viscosity
         dt = state.dt
         geo, tab, top, rho = model.geometry, model.tables, model.topology, model.masses.elem_rho
-        for g, sv in zip(model.groups, state.statevars):
+        for g, sv, (b0, b_end) in zip(model.groups, state.statevars, self._group_blocks):
             p_source = _nodal_pressure_source(model, state, g)
+            low, at = self._bound_low[b0:b_end], self._bound_at[b0:b_end]
             if g.model == "j2":
                 kernels.j2_forces(g.elem_start, g.elem_stop, geo.tets, state.x, state.v, dt, geo.volume0,
                                   tab.elem_mat, tab.mat_K, tab.mat_mu, tab.hard_eps, tab.hard_sig,
                                   tab.hard_slope, tab.hard_n, rho, b1, b2, p_source, state.pressure,
-                                  sv, state.fe, state.elem_dt, state.w_visc)
+                                  sv, state.fe, state.elem_dt, state.w_visc, BOUND_BLOCK, low, at)
             else:
                 kernels.elastic_forces(g.elem_start, g.elem_stop, geo.tets, state.x, state.v, dt, geo.volume0,
                                        geo.dref_inv, tab.elem_mat, tab.mat_K, tab.mat_mu, rho,
-                                       b1, b2, p_source, state.pressure, state.fe, state.elem_dt, state.w_visc)
+                                       b1, b2, p_source, state.pressure, state.fe, state.elem_dt, state.w_visc,
+                                       BOUND_BLOCK, low, at)
         kernels.gather_internal(top.node_ptr, top.node_slots, state.fe, state.v, dt,
                                 state.fint, state.force, state.w_int)
+        self._bound_of = (state.elem_dt, state.step)
+
+    def _bind_blocks(self, model: Model) -> None:
+        """The blocks of BOUND_BLOCK elements of each group (groups in element order)."""
+        self._model = model
+        self._group_blocks = []
+        n = 0
+        for g in model.groups:
+            k = -(-(g.elem_stop - g.elem_start) // BOUND_BLOCK)
+            self._group_blocks.append((n, n + k))
+            n += k
+        self._bound_low = np.full(n, np.inf)
+        self._bound_at = np.full((n, 2), -1, dtype=np.int64)
+        self._bound_of = None
 
     def stable_dt(self, state: State) -> tuple[float, int, int]:
         """(stable increment s, the element of the smallest element bound, first invalid element
         or -1) at the positions of the last ``apply``. The increment is the global estimate of
-        solver/increment.py, guarded by the element bound; with an invalid element, the bound."""
-        if state.elem_dt.shape[0] >= PARALLEL_BOUND_ELEMENTS and numba.get_num_threads() > 1:
-            dt_el, e_min, bad = kernels.min_increment_blocks(state.elem_dt, BOUND_BLOCK)  # the same result
+        solver/increment.py, guarded by the element bound; with an invalid element, the bound.
+        The element bound comes from the blocks the last ``apply`` found on this state and step;
+        else (a state restored from a checkpoint, ``block_bound`` False) from the serial scan of
+        state.elem_dt: the same three numbers."""
+        of = self._bound_of
+        if self.block_bound and of is not None and of[0] is state.elem_dt and of[1] == state.step:
+            dt_el, e_min, bad = kernels.combined_bound(state.elem_dt, self._bound_low, self._bound_at)
         else:
             dt_el, e_min, bad = kernels.min_increment(state.elem_dt)
         if bad >= 0 or not self.global_estimate or self._model is None:
