@@ -62,7 +62,7 @@ def pair_kernel(x, tris, tri_part, slave, v=None, dt=0.0, k=1000.0, mu=0.0, tau_
     out = {"p_near": np.full(n, -1), "p_tri": np.full(n, -1), "p_w": np.zeros((n, 3)), "p_f": np.zeros((n, 3)), "p_fn": np.zeros(n),
            "p_g": np.zeros(n), "p_k": np.zeros(n), "p_e": np.zeros(n), "p_d": np.zeros(n), "p_dw": np.zeros(n)}
     CK.pair_forces(np.array([slave]), x, v, dt, tris, _edge_neighbours(tris), tris, vt_ptr, vt_tri, slot_ptr,
-                   slot_cand_ptr, cand, np.full(tris.shape[0], k), np.array([k]), mu, tau_max, np.array([area]),
+                   slot_cand_ptr, cand, tris[cand].astype(np.int32), np.full(tris.shape[0], k), np.array([k]), mu, tau_max, np.array([area]),
                    0.0, 0.0, hist, *out.values(), np.zeros(0), np.zeros(1, dtype=np.int64), slot_part,
                    np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int8), 0.0)
     force = np.zeros_like(x)

@@ -156,3 +156,24 @@ def test_active_slots_resume_gives_the_same_bits(tmp_path):
     for key in ("Sigma_a", "Sigma_r", "relative_density", "work"):
         assert np.array_equal(again.macro[key], first.macro[key]), key
     assert np.array_equal(again.result.model.masses.mass, first.result.model.masses.mass)
+
+
+def test_candidate_corners_are_the_candidate_facets_after_builds_and_a_restore(coarse_spheres):
+    """The narrow phase reads each candidate's corners from ``BroadPhase.cand_vtx``: after every
+    build they are tris[cand_tri] (the numpy gather, another code path), and a term restored
+    from a checkpoint written without them (older checkpoints) derives them again."""
+    from mpfem.contact.term_state import capture_state
+
+    model = colliding_spheres(coarse_spheres)
+    sim = Simulation(model, [ParticleContact()], duration=2e-5)
+    sim.run()
+    term = sim.terms[0]
+    bp = term.search
+    assert bp.n_builds >= 2 and bp.n_candidates > 0
+    assert np.array_equal(bp.cand_vtx, bp.tris[bp.cand_tri])
+    saved = capture_state(term)
+    del saved["search"]["cand_vtx"]
+    fresh = ParticleContact()
+    fresh.bind(model)
+    fresh.restore_state(saved)
+    assert np.array_equal(fresh.search.cand_vtx, bp.tris[bp.cand_tri])

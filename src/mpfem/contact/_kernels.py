@@ -222,8 +222,9 @@ def _vertex_pseudo_normal(x, tris, vt_ptr, vt_tri, tri_local, sv):
 
 
 @nb.njit(cache=True, inline="always")
-def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_tri):
-    """Nearest candidate facet of slave node a: (tri, wa, wb, wc, gap, nx, ny, nz); tri -1 if none."""
+def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_tri, cand_vtx):
+    """Nearest candidate facet of slave node a: (tri, wa, wb, wc, gap, nx, ny, nz); tri -1 if none.
+    The candidates' corners come from cand_vtx (tris[cand_tri], read in candidate order)."""
     px = x[a, 0]
     py = x[a, 1]
     pz = x[a, 2]
@@ -235,9 +236,9 @@ def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_t
     breg = 0
     for q in range(cand_ptr[i], cand_ptr[i + 1]):
         t = cand_tri[q]
-        i0 = tris[t, 0]
-        i1 = tris[t, 1]
-        i2 = tris[t, 2]
+        i0 = cand_vtx[q, 0]
+        i1 = cand_vtx[q, 1]
+        i2 = cand_vtx[q, 2]
         wa, wb, wc, reg = closest_point(px, py, pz, x[i0, 0], x[i0, 1], x[i0, 2], x[i1, 0], x[i1, 1], x[i1, 2],
                                         x[i2, 0], x[i2, 1], x[i2, 2])
         dx = px - (wa * x[i0, 0] + wb * x[i1, 0] + wc * x[i2, 0])
@@ -283,7 +284,7 @@ def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_t
 
 @nb.njit(cache=True, parallel=True)
 def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot_ptr, slot_cand_ptr, cand_tri,
-                k_tri, k_node, mu, tau_max, area, relief, relief_prev, hist, p_near, p_tri, p_w, p_f, p_fn, p_g,
+                cand_vtx, k_tri, k_node, mu, tau_max, area, relief, relief_prev, hist, p_near, p_tri, p_w, p_f, p_fn, p_g,
                 p_k, p_e, p_d, p_dw, k_vertex, slave_part, slot_part, part_shift, part_spread, p_clear, p_rel, p_eval,
                 margin):
     """Penalty (+ Coulomb friction if mu > 0) forces of every pair slot into the slot buffers.
@@ -323,7 +324,7 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
                     continue
                 p_eval[j] = 1
             t, wa, wb, wc, g, nx, ny, nz = _nearest(j, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri,
-                                                    slot_cand_ptr, cand_tri)
+                                                    slot_cand_ptr, cand_tri, cand_vtx)
             if skipping:
                 p_clear[j] = -math.inf
                 if t >= 0 and g >= 0.0:  # clear of part sb: the bound of clearance g at the parts' motion now

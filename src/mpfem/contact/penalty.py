@@ -401,13 +401,17 @@ class ParticleContact(CheckpointedTerm):
         s = t / self._relief_time
         return 1.0 - s * s * (3.0 - 2.0 * s) * 10.0 ** (-INITIAL_OVERLAP_RAMP_DECADES * (1.0 - s))
 
+    def restore_state(self, saved: dict) -> None:
+        super().restore_state(saved)
+        self.search.derive_candidate_vertices()  # derived from the restored candidates (older checkpoints lack it)
+
     def _pairs(self, state, relief: float, relief_prev: float) -> None:
         bp = self.search
         if self.p_clear.size:
             CK.part_motion(self.part_slave_ptr, self.part_slave, self.slaves, state.x, bp.x_ref, self.part_shift,
                            self.part_spread)
         CK.pair_forces(self.slaves, state.x, state.v, state.dt, self.tris, *self._topology, bp.slot_ptr,
-                       bp.slot_cand_ptr, bp.cand_tri, self.k_tri, self.k_node, self.friction,
+                       bp.slot_cand_ptr, bp.cand_tri, bp.cand_vtx, self.k_tri, self.k_node, self.friction,
                        self.tau_max or 0.0, self.area, relief, relief_prev, self.hist, self.p_near, self.p_tri, self.p_w,
                        self.p_f, self.p_fn, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, self.k_vertex,
                        self.slave_part, bp.slot_part, self.part_shift, self.part_spread, self.p_clear, self.p_rel,

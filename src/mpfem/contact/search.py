@@ -38,6 +38,9 @@ from mpfem.contact._kernels import max_displacement2
 
 #: The grid holds at most this many cells per master triangle (then the cells grow).
 MAX_CELLS_PER_TRIANGLE = 8
+#: Integer type of ``cand_vtx`` (node numbers; the model's nodes fit int32, ``solver.model.INDEX``):
+#: 12 bytes per candidate facet in the narrow phase's stream.
+CANDIDATE_VERTEX_INDEX = np.int32
 
 
 @nb.njit(cache=True, parallel=True)
@@ -222,7 +225,8 @@ class BroadPhase:
     tris (k, 3), tri_part (k,): master triangles and their parts; slaves (s,), slave_part (s,):
     slave nodes and their parts; allowed (P, P) int8: which part pairs may touch (symmetric);
     skin (mm). After ``build(x)``: ``cand_ptr`` (s + 1,), ``cand_tri`` (nnz,, grouped by part),
-    and the pair slots ``slot_ptr``, ``slot_part``, ``slot_cand_ptr`` (module docstring).
+    ``cand_vtx`` (nnz, 3) their corners, and the pair slots ``slot_ptr``, ``slot_part``,
+    ``slot_cand_ptr`` (module docstring).
     """
 
     def __init__(self, tris, tri_part, slaves, slave_part, allowed, skin: float):
@@ -239,6 +243,7 @@ class BroadPhase:
         self.slot_ptr = np.zeros(self.slaves.shape[0] + 1, dtype=np.int64)
         self.slot_part = np.zeros(0, dtype=np.int64)
         self.slot_cand_ptr = np.zeros(1, dtype=np.int64)
+        self.cand_vtx = np.zeros((0, 3), dtype=CANDIDATE_VERTEX_INDEX)
         self.n_builds = 0
         self._limit2 = (0.5 * self.skin) ** 2
         self._max_cells = max(MAX_CELLS_PER_TRIANGLE * self.tris.shape[0], 64)
@@ -254,9 +259,16 @@ class BroadPhase:
                                                        nx, ny, nz)
         self.slot_ptr, self.slot_part, self.slot_cand_ptr, self.cand_tri = group_by_part(
             self.cand_ptr, self.cand_tri, self.tri_part)
+        self.derive_candidate_vertices()
         # every contact node is a slave node (slaves = the nodes of the master triangles)
         self.x_ref[:] = x[self.slaves]
         self.n_builds += 1
+
+    def derive_candidate_vertices(self) -> None:
+        """``cand_vtx`` = tris[cand_tri]: the corners of every candidate facet in candidate order,
+        so that the narrow phase streams them instead of one random read of ``tris`` per
+        candidate (derived: made again after a checkpoint's restore)."""
+        self.cand_vtx = self.tris[self.cand_tri].astype(CANDIDATE_VERTEX_INDEX)
 
     def update(self, x: np.ndarray) -> bool:
         """Rebuild if some node moved more than skin / 2 since the last build; True if rebuilt."""
