@@ -14,10 +14,12 @@ vt_ptr/vt_tri   CSR slave index -> facets around that node (for vertex pseudo-no
 k_node          (s,) penalty stiffness of each slave node (the largest of its own facets'); a pair
                 uses k = min(k_tri[t], k_node[i]), so that the spring is bounded by both sides' own
                 mesh (LS-DYNA's SOFT=0 rule) and the stable increment has a local bound
-k_vertex        (s,) the master side's stiffness at each surface node (slave index), or empty: with it
-                a pair uses k = min(sum_i w_i k_vertex[facet node i], k_node[i]) instead, the master's
-                stiffness interpolated at the closest point, continuous across the master's edges
-                and vertices (``ParticleContact(master_stiffness="nodal")``)
+k_at_node       (n_nodes,) the master side's stiffness at each surface node (by model node; 0 off
+                the surface), or empty: with it a pair uses k = min(sum_i w_i k_at_node[facet node
+                i], k_node[i]) instead, the master's stiffness interpolated at the closest point,
+                continuous across the master's edges and vertices
+                (``ParticleContact(master_stiffness="nodal")``); by model node so that the facet's
+                corners from ``cand_vtx`` index it directly
 
 Closest point (Ericson, Real-Time Collision Detection, 5.1.5): the point c of triangle
 (a, b, c) nearest to the slave node p, with barycentric weights w (sum 1, all >= 0) and the
@@ -173,9 +175,12 @@ def closest_point(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
 
 @nb.njit(cache=True, inline="always")
 def _unit_normal(x, tris, t):
-    i0 = tris[t, 0]
-    i1 = tris[t, 1]
-    i2 = tris[t, 2]
+    return _corner_normal(x, tris[t, 0], tris[t, 1], tris[t, 2])
+
+
+@nb.njit(cache=True, inline="always")
+def _corner_normal(x, i0, i1, i2):
+    """Unit normal (x1 - x0) x (x2 - x0) / |.| of the facet with corners i0, i1, i2."""
     e1x = x[i1, 0] - x[i0, 0]
     e1y = x[i1, 1] - x[i0, 1]
     e1z = x[i1, 2] - x[i0, 2]
@@ -223,12 +228,14 @@ def _vertex_pseudo_normal(x, tris, vt_ptr, vt_tri, tri_local, sv):
 
 @nb.njit(cache=True, inline="always")
 def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_tri, cand_vtx):
-    """Nearest candidate facet of slave node a: (tri, wa, wb, wc, gap, nx, ny, nz); tri -1 if none.
-    The candidates' corners come from cand_vtx (tris[cand_tri], read in candidate order)."""
+    """Nearest candidate facet of slave node a: (tri, its corners i0, i1, i2, wa, wb, wc, gap, nx,
+    ny, nz); tri -1 if none. The candidates' corners come from cand_vtx (tris[cand_tri], read in
+    candidate order)."""
     px = x[a, 0]
     py = x[a, 1]
     pz = x[a, 2]
     best = -1
+    best_q = -1
     bd2 = math.inf
     bwa = 0.0
     bwb = 0.0
@@ -248,24 +255,25 @@ def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_t
         if d2 < bd2:
             bd2 = d2
             best = t
+            best_q = q
             bwa = wa
             bwb = wb
             bwc = wc
             breg = reg
     if best < 0:
-        return -1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    i0 = tris[best, 0]
-    i1 = tris[best, 1]
-    i2 = tris[best, 2]
-    nx, ny, nz = _unit_normal(x, tris, best)
+        return -1, -1, -1, -1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    i0 = cand_vtx[best_q, 0]
+    i1 = cand_vtx[best_q, 1]
+    i2 = cand_vtx[best_q, 2]
+    nx, ny, nz = _corner_normal(x, i0, i1, i2)
     dx = px - (bwa * x[i0, 0] + bwb * x[i1, 0] + bwc * x[i2, 0])
     dy = py - (bwa * x[i0, 1] + bwb * x[i1, 1] + bwc * x[i2, 1])
     dz = pz - (bwa * x[i0, 2] + bwb * x[i1, 2] + bwc * x[i2, 2])
     if breg == 0:
-        return best, bwa, bwb, bwc, dx * nx + dy * ny + dz * nz, nx, ny, nz
+        return best, i0, i1, i2, bwa, bwb, bwc, dx * nx + dy * ny + dz * nz, nx, ny, nz
     dist = math.sqrt(bd2)
     if dist == 0.0:
-        return best, bwa, bwb, bwc, 0.0, nx, ny, nz
+        return best, i0, i1, i2, bwa, bwb, bwc, 0.0, nx, ny, nz
     if breg <= 3:
         qx = nx
         qy = ny
@@ -279,13 +287,13 @@ def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_t
     else:
         qx, qy, qz = _vertex_pseudo_normal(x, tris, vt_ptr, vt_tri, tri_local, tri_local[best, breg - 4])
     s = 1.0 if dx * qx + dy * qy + dz * qz >= 0.0 else -1.0
-    return best, bwa, bwb, bwc, s * dist, s * dx / dist, s * dy / dist, s * dz / dist
+    return best, i0, i1, i2, bwa, bwb, bwc, s * dist, s * dx / dist, s * dy / dist, s * dz / dist
 
 
 @nb.njit(cache=True, parallel=True)
 def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot_ptr, slot_cand_ptr, cand_tri,
                 cand_vtx, k_tri, k_node, mu, tau_max, area, relief, relief_prev, hist, p_near, p_tri, p_w, p_f, p_fn, p_g,
-                p_k, p_e, p_d, p_dw, k_vertex, slave_part, slot_part, part_shift, part_spread, p_clear, p_rel, p_eval,
+                p_k, p_e, p_d, p_dw, k_at_node, slave_part, slot_part, part_shift, part_spread, p_clear, p_rel, p_eval,
                 margin):
     """Penalty (+ Coulomb friction if mu > 0) forces of every pair slot into the slot buffers.
 
@@ -298,8 +306,8 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
     acts, g < 0, else -1), p_f (force on the slave node, N), p_fn (normal force, N), p_g (gap g,
     mm, whatever the sign), p_e (stored energy, mJ), p_d (slip dissipation, mJ), p_dw (work of the spring's change
     relief_prev -> relief at the current gap, mJ).
-    tau_max <= 0: no shear-traction cap. k_vertex empty: the master's stiffness is its facet's
-    k_tri[t]; else the closest point's interpolation of k_vertex (module docstring).
+    tau_max <= 0: no shear-traction cap. k_at_node empty: the master's stiffness is its facet's
+    k_tri[t]; else the closest point's interpolation of k_at_node (module docstring).
 
     Active slots only (p_clear not empty; "Slots that cannot act" in the module docstring): a slot
     whose clearance bound (p_clear, p_rel against the parts' motion part_shift, part_spread from
@@ -307,7 +315,7 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
     skipped: its outputs stay those of its last evaluation (p_dw 0) and p_eval[j] = 0; an evaluated
     slot gets p_eval[j] = 1 and, if it does not act, its new bound. p_clear empty: every slot.
     """
-    nodal = k_vertex.shape[0] > 0
+    nodal = k_at_node.shape[0] > 0
     skipping = p_clear.shape[0] > 0
     for i in prange(slaves.shape[0]):
         a = slaves[i]
@@ -323,7 +331,7 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
                     p_eval[j] = 0
                     continue
                 p_eval[j] = 1
-            t, wa, wb, wc, g, nx, ny, nz = _nearest(j, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri,
+            t, i0, i1, i2, wa, wb, wc, g, nx, ny, nz = _nearest(j, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri,
                                                     slot_cand_ptr, cand_tri, cand_vtx)
             if skipping:
                 p_clear[j] = -math.inf
@@ -338,10 +346,10 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
             k = 0.0
             kn = 0.0
             if t >= 0:
-                km = k_tri[t]
                 if nodal:
-                    km = (wa * k_vertex[tri_local[t, 0]] + wb * k_vertex[tri_local[t, 1]]
-                          + wc * k_vertex[tri_local[t, 2]])
+                    km = wa * k_at_node[i0] + wb * k_at_node[i1] + wc * k_at_node[i2]
+                else:
+                    km = k_tri[t]
                 k = min(km, k_node[i])
                 p_k[j] = k
                 p_w[j, 0] = wa
@@ -367,9 +375,6 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
             tz = 0.0
             d = 0.0
             if mu > 0.0:
-                i0 = tris[t, 0]
-                i1 = tris[t, 1]
-                i2 = tris[t, 2]
                 dux = dt * (v[a, 0] - wa * v[i0, 0] - wb * v[i1, 0] - wc * v[i2, 0])
                 duy = dt * (v[a, 1] - wa * v[i0, 1] - wb * v[i1, 1] - wc * v[i2, 1])
                 duz = dt * (v[a, 2] - wa * v[i0, 2] - wb * v[i1, 2] - wc * v[i2, 2])

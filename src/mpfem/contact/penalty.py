@@ -286,11 +286,12 @@ class ParticleContact(CheckpointedTerm):
         else:
             np.maximum.at(k_node, inverse, self.k_tri[:, None])
         self.k_node = np.ascontiguousarray(k_node)
-        self.k_vertex = np.zeros(0)  # "facet": the kernel takes k_tri
-        if self.master_stiffness == "nodal":
+        self.k_at_node = np.zeros(0)  # "facet": the kernel takes k_tri
+        if self.master_stiffness == "nodal":  # the mean of the facets' k around each surface node
             facets_around = np.bincount(inverse.ravel(), minlength=s)
             k_sum = np.bincount(inverse.ravel(), weights=np.repeat(self.k_tri, 3), minlength=s)
-            self.k_vertex = np.ascontiguousarray(k_sum / np.maximum(facets_around, 1))
+            self.k_at_node = np.zeros(model.n_nodes)
+            self.k_at_node[slaves] = k_sum / np.maximum(facets_around, 1)
         self.row = np.zeros(s)
         self.row_used = np.zeros(s)
         n_parts = int(self.slave_part.max()) + 1 if s else 0
@@ -413,7 +414,7 @@ class ParticleContact(CheckpointedTerm):
         CK.pair_forces(self.slaves, state.x, state.v, state.dt, self.tris, *self._topology, bp.slot_ptr,
                        bp.slot_cand_ptr, bp.cand_tri, bp.cand_vtx, self.k_tri, self.k_node, self.friction,
                        self.tau_max or 0.0, self.area, relief, relief_prev, self.hist, self.p_near, self.p_tri, self.p_w,
-                       self.p_f, self.p_fn, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, self.k_vertex,
+                       self.p_f, self.p_fn, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, self.k_at_node,
                        self.slave_part, bp.slot_part, self.part_shift, self.part_spread, self.p_clear, self.p_rel,
                        self.p_eval, CLEARANCE_MARGIN_SKINS * bp.skin)
         n = bp.n_slots
