@@ -118,3 +118,107 @@ def test_pair_forces_add_up_to_each_particles_contact_force(cluster_run):
     assert np.all(pairs["part_a"] < pairs["part_b"])
     # the normal part is most of the force in a frictionless contact
     assert np.all(np.linalg.norm(pairs["force"], axis=1) <= pairs["normal_force"] * (1 + 1e-9))
+
+
+#: Round-off bound of the two particle-stress paths, in units of eps x (elements of the particle
+#: + TERM_ROUNDINGS) x the particle's largest element stress: both sum n_p terms in element order
+#: (recursive summation, each addition at most eps times the partial sum, |partial| <= sum |v
+#: sigma| <= V_p max |sigma|), and a term differs between the paths by a few roundings (tau' /
+#: J x v against tau' V0, J itself from v / V0 or from 6v / (6 V0): at most 8).
+TERM_ROUNDINGS = 8
+
+
+def _element_path(model, state):
+    """The per-particle measures from the (m, 6) element stresses (the recorder's path before
+    session 8, kept in ``element_stresses`` for the snapshots): the reference."""
+    from mpfem.compaction.particles import current_volumes, element_stresses
+    from mpfem.post.particles import particle_measures
+
+    stress, eqps = element_stresses(model, state)  # recomputes state.vol_cur and state.pressure at state.x
+    out = particle_measures(state.x, model.geometry.tets, model.topology.elem_part, len(model.parts), stress, eqps,
+                            current_volumes(model, state))
+    return out, stress
+
+
+def _assert_round_off(new, old, stress, model):
+    P = len(model.parts)
+    part = model.topology.elem_part
+    n_p = np.bincount(part, minlength=P)
+    scale = np.zeros(P)
+    np.maximum.at(scale, part, np.abs(stress).max(axis=1))
+    bound = np.finfo(float).eps * (n_p + TERM_ROUNDINGS) * scale
+    assert np.all(np.abs(new["stress"] - old["stress"]) <= bound[:, None])
+    for key in ("mean_stress", "von_mises"):  # invariants: 1-Lipschitz (mean) and sqrt(3/2) x 2 (von Mises) in the components
+        assert np.all(np.abs(new[key] - old[key]) <= 3.0 * bound), key
+    return bound
+
+
+def test_particle_stress_from_the_state_is_the_element_path_to_round_off(cluster_run):
+    """The recorder's per-particle stress read from the J2 state (``state_particle_measures``:
+    V0 tau' + v p_e summed per particle, no (m, 6) element stresses) against the element path
+    (``element_stresses`` then ``particle_measures``, another code path): on the plastic final
+    state of the cluster (tet4-anp), the stress, its mean and von Mises within the summation
+    bound above (~1e-13 of the largest element stress); volume, centroid and eqps to the bit
+    (the same products in the same order: the kernels' current volumes are those of state.x
+    when the recorder runs, which the element path recomputes). The same bits on 1 and 2
+    threads (the passes are serial)."""
+    import numba
+
+    from mpfem.compaction.particles import state_particle_measures
+
+    _, result, _ = cluster_run
+    model, state = result.result.model, result.result.state
+    runs = []
+    for threads in (1, 2) if numba.config.NUMBA_NUM_THREADS >= 2 else (1,):
+        before = numba.get_num_threads()
+        numba.set_num_threads(threads)
+        try:
+            runs.append(state_particle_measures(model, state))
+        finally:
+            numba.set_num_threads(before)
+    for other in runs[1:]:
+        assert all(other[k].tobytes() == runs[0][k].tobytes() for k in runs[0])
+    new = runs[0]
+    old, stress = _element_path(model, state)
+    assert all(g.nodal_pressure and g.model == "j2" for g in model.groups)
+    assert new["equivalent_plastic_strain"].min() > 0.0  # plastic everywhere: tau' carries the load
+    for key in ("volume", "centroid", "equivalent_plastic_strain"):
+        assert new[key].tobytes() == old[key].tobytes(), key
+    bound = _assert_round_off(new, old, stress, model)
+    assert np.all(bound < 1e-12 * np.abs(old["stress"]).max())  # the bound is round-off, not a loose band
+
+
+def test_particle_stress_of_mixed_groups_is_the_element_path_to_round_off(cluster_run):
+    """The same comparison on the cluster's state with its particles split into three element
+    groups: tet4-anp J2 (particles 0-2), plain-tet J2 (3-5: p = K ln J / J of the element's own J,
+    its volume from x) and elastic (6-7: the neo-Hookean element stresses, the recorder's
+    fallback). Both paths read the same arrays, so the formulas and the groups' bookkeeping are
+    compared, not the physics of switching an element mid-run."""
+    import dataclasses
+
+    from mpfem.compaction.particles import state_particle_measures
+    from mpfem.solver.model import ElementGroup, _reference_geometry
+
+    _, result, _ = cluster_run
+    model, state = result.result.model, result.result.state
+    (g,), sv = model.groups, state.statevars[0]
+    cut = [model.parts[k].elem_start for k in (3, 6)]
+    ncut = [model.parts[k].node_start for k in (3, 6)]
+    kinds = (("j2", "tet4-anp"), ("j2", "tet4"), ("elastic", "tet4"))
+    bounds = [(g.elem_start, g.node_start), (cut[0], ncut[0]), (cut[1], ncut[1]), (g.elem_stop, g.node_stop)]
+    groups = [ElementGroup(kind, element, e0, e1, n0, n1)
+              for (kind, element), (e0, n0), (e1, n1) in zip(kinds, bounds[:-1], bounds[1:])]
+    mixed = dataclasses.replace(model, groups=groups,
+                                geometry=_reference_geometry(model.geometry.X, model.geometry.tets, True))
+    statevars = [sv[: cut[0] - g.elem_start], sv[cut[0] - g.elem_start: cut[1] - g.elem_start], None]
+    mixed_state = dataclasses.replace(state, statevars=statevars)
+    new = state_particle_measures(mixed, mixed_state)
+    old, stress = _element_path(mixed, mixed_state)
+    for key in ("volume", "centroid", "equivalent_plastic_strain"):
+        assert new[key].tobytes() == old[key].tobytes(), key  # both from current_volumes
+    # the plain tets' volumes from x, the others' the kernels': the volumes the deformed surfaces
+    # enclose (divergence theorem, another path), to round-off
+    enclosed = enclosed_volumes(state.x, model.surface_triangles, model.surface_part, len(model.parts))
+    assert np.allclose(new["volume"], enclosed, rtol=1e-12, atol=0)
+    assert np.all(new["equivalent_plastic_strain"][6:] == 0.0) and np.all(new["equivalent_plastic_strain"][:6] > 0)
+    _assert_round_off(new, old, stress, mixed)

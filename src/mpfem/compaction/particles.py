@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mpfem.post.particles import (PARTICLE_QUANTITIES, contact_measures, element_volumes, mean_stress,
-                                  particle_measures, surface_areas, von_mises)
+from mpfem.post.particles import (PARTICLE_QUANTITIES, ParticleSums, contact_measures, element_volumes,
+                                  mean_stress, surface_areas, von_mises)
 
 #: A snapshot is kept each time the relative density has grown by this much since the last one
 #: (about 25 snapshots for a 0.6 -> 0.85 compaction; enough for --pictures and --at-density).
@@ -45,10 +45,18 @@ CSV_COLUMNS = ("row", "particle", "time", "relative_density", "centroid_x", "cen
 
 
 def current_volumes(model, state) -> np.ndarray:
-    """(m,) deformed element volumes (mm^3): the kernels' own where they keep them (tet4-anp)."""
-    if state.vol_cur.size == model.n_elements:
+    """(m,) deformed element volumes (mm^3): the kernels' own where they keep them (tet4-anp
+    groups, ``state.vol_cur``, no copy when every group is one), the other groups' from x."""
+    tets = model.geometry.tets
+    if state.vol_cur.size != model.n_elements:
+        return element_volumes(state.x, tets)
+    if all(g.nodal_pressure for g in model.groups):
         return state.vol_cur
-    return element_volumes(state.x, model.geometry.tets)
+    v = state.vol_cur.copy()
+    for g in model.groups:
+        if not g.nodal_pressure:
+            v[g.elem_start:g.elem_stop] = element_volumes(state.x, tets[g.elem_start:g.elem_stop])
+    return v
 
 
 def element_stresses(model, state) -> tuple[np.ndarray, np.ndarray]:
@@ -64,6 +72,33 @@ def element_stresses(model, state) -> tuple[np.ndarray, np.ndarray]:
         if sv is not None:
             eqps[g.elem_start:g.elem_stop] = sv[:, J2.eqps_slot]
     return stress, eqps
+
+
+def state_particle_measures(model, state) -> dict:
+    """``particle_measures`` of the state without the (m, 6) element stresses: J2 groups from
+    their state (``ParticleSums.add_j2``: V0 tau' and v p_e summed per particle, one serial
+    pass a group), elastic groups from ``element_stresses`` (then computed for the whole model).
+
+    Reads ``state.vol_cur`` and ``state.pressure`` as the kernels left them: the recorder is
+    called at the loop's output point, after the forces at ``state.x`` (solver.simulation),
+    where they are those of state.x (what ``element_stresses`` would recompute, to the bit).
+    """
+    from mpfem.material.base import J2
+
+    geo, tab, x = model.geometry, model.tables, state.x
+    part = model.topology.elem_part
+    volume = current_volumes(model, state)
+    sums = ParticleSums(len(model.parts))
+    stress = eqps = None
+    for g, sv in zip(model.groups, state.statevars):
+        if g.model == "j2":
+            sums.add_j2(g.elem_start, g.elem_stop, x, geo.tets, part, volume, geo.volume0, sv, J2.eqps_slot,
+                        (tab.elem_mat, tab.mat_K), state.pressure if g.nodal_pressure else None)
+        else:
+            if stress is None:
+                stress, eqps = element_stresses(model, state)
+            sums.add_elements(g.elem_start, g.elem_stop, x, geo.tets, part, volume, stress, eqps)
+    return sums.measures()
 
 
 class ParticleRecorder:
@@ -108,9 +143,7 @@ class ParticleRecorder:
     def record(self, state) -> None:
         """One history row (called from the run's progress hook)."""
         model, P = self.model, self.n_parts
-        volume = current_volumes(model, state)
-        stress, eqps = element_stresses(model, state)
-        pm = particle_measures(state.x, model.geometry.tets, model.topology.elem_part, P, stress, eqps, volume)
+        pm = state_particle_measures(model, state)
         pairs = self.pairs(state)
         cm = contact_measures(pairs["part_a"], pairs["part_b"], pairs["normal_force"], pairs["area"], P)
         row = {**pm, **cm}
@@ -120,13 +153,13 @@ class ParticleRecorder:
         self.cell_volumes.append(float(np.prod(self.test.edge_lengths(state))))
         rd = self.test.solid_volume / self.cell_volumes[-1]
         if abs(rd - self._last_rd) >= self.density_step * (1.0 - DENSITY_STEP_SLACK):
-            self.snapshot(state, stress, eqps, pairs)
+            self.snapshot(state, pairs)
             self._last_rd = rd
 
-    def snapshot(self, state, stress=None, eqps=None, pairs=None) -> None:
+    def snapshot(self, state, pairs=None) -> None:
         model = self.model
-        if stress is None:
-            stress, eqps = element_stresses(model, state)
+        stress, eqps = element_stresses(model, state)
+        if pairs is None:
             pairs = self.pairs(state)
         owner = model.surface_owner
         fields = {"von_mises": von_mises(stress[owner]), "pressure": -mean_stress(stress[owner]),

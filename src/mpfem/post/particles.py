@@ -1,4 +1,4 @@
-"""Per-particle measures of a multi-particle state (numpy and two numba passes on plain arrays).
+"""Per-particle measures of a multi-particle state (numpy and three numba passes on plain arrays).
 
 Everything goes in as arrays, so the same functions serve mpfem's own runs and other codes'
 output (element tables exported from Abaqus or LS-DYNA):
@@ -7,6 +7,8 @@ output (element tables exported from Abaqus or LS-DYNA):
 - :func:`particle_measures` — per particle: centroid, deformed volume, the particle stress
   (volume average of the element Cauchy stresses), its mean and von Mises stress, the
   volume-averaged equivalent plastic strain.
+- :class:`ParticleSums` — the same, added element range by range; J2 elements straight from
+  their state (the stored Kirchhoff deviator and the mean stress, no element stresses).
 - :func:`contact_measures` — per particle from the touching pairs: coordination number,
   total contact area, largest contact force.
 - :func:`surface_areas` — current surface area of each particle (for the contact area fraction).
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpfem.post._kernels import particle_sums, triangle_area_sums
+from mpfem.post._kernels import j2_particle_sums, particle_sums, triangle_area_sums
 
 #: Quantities of ``particle_measures`` and ``contact_measures`` written per history row
 #: (/history/particles/<name>, docs/hdf5.md) and their units.
@@ -67,21 +69,68 @@ def particle_measures(x: np.ndarray, tets: np.ndarray, elem_part: np.ndarray, n_
     # one pass (post._kernels.particle_sums) with the bits of the numpy sums it replaced:
     # np.bincount(elem_part, weights=v * w) of the element centroids x[tets].mean(axis=1) (the
     # corners summed in order), the stresses and eqps (tests/post/test_particle_kernels.py)
-    P = _bins(elem_part, n_parts)
-    vol, centroid, stress_sum, eqps_sum = np.empty(P), np.empty((P, 3)), np.empty((P, 6)), np.empty(P)
-    particle_sums(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(tets), np.ascontiguousarray(elem_part),
-                  np.ascontiguousarray(v, dtype=np.float64),
-                  _EMPTY_STRESS if stress is None else np.ascontiguousarray(stress, dtype=np.float64),
-                  _EMPTY if eqps is None else np.ascontiguousarray(eqps, dtype=np.float64),
-                  vol, centroid, stress_sum, eqps_sum)
-    safe = np.where(vol > 0, vol, 1.0)
-    out = {"centroid": centroid / safe[:, None], "volume": vol}
-    if stress is not None:
-        avg = stress_sum / safe[:, None]
-        out.update({"stress": avg, "mean_stress": mean_stress(avg), "von_mises": von_mises(avg)})
-    if eqps is not None:
-        out["equivalent_plastic_strain"] = eqps_sum / safe
-    return out
+    sums = ParticleSums(_bins(elem_part, n_parts))
+    sums.add_elements(0, tets.shape[0], x, tets, elem_part, v, stress, eqps)
+    return sums.measures(stress is not None, eqps is not None)
+
+
+class ParticleSums:
+    """The per-particle sums of the particle measures (``post._kernels``), added element range by
+    element range, then turned into the measures of ``particle_measures`` by ``measures``.
+
+    ``add_elements`` takes element Cauchy stresses (m, 6); ``add_j2`` reads a J2 element group's
+    state instead (the stored Kirchhoff deviator tau', the mean stress and eqps: no (m, 6)
+    array, no J for the deviator, ``_kernels.j2_particle_sums``). Sums (P = ``n_bins``):
+    ``volume`` (P,) mm^3, ``centroid`` (P, 3) mm^4, ``stress`` (P, 6) N mm (sum v sigma, less the
+    mean part that ``add_j2`` keeps in ``mean``), ``mean`` (P,) N mm (sum v p_e of J2 elements),
+    ``eqps`` (P,) mm^3. Ranges added in element order give the particles the element order's sums.
+    """
+
+    def __init__(self, n_bins: int):
+        self.volume, self.centroid, self.eqps = np.zeros(n_bins), np.zeros((n_bins, 3)), np.zeros(n_bins)
+        self.stress, self.mean = np.zeros((n_bins, 6)), np.zeros(n_bins)
+
+    def add_elements(self, e0: int, e1: int, x: np.ndarray, tets: np.ndarray, elem_part: np.ndarray,
+                     element_volume: np.ndarray, stress: np.ndarray | None = None, eqps: np.ndarray | None = None):
+        """Elements e0 <= e < e1 with (m,) volumes (mm^3), (m, 6) Cauchy stresses (MPa) and (m,)
+        eqps (either may be None: its sums are left alone)."""
+        particle_sums(int(e0), int(e1), _f64(x), np.ascontiguousarray(tets), np.ascontiguousarray(elem_part),
+                      _f64(element_volume), _EMPTY_STRESS if stress is None else _f64(stress),
+                      _EMPTY if eqps is None else _f64(eqps), self.volume, self.centroid, self.stress, self.eqps)
+
+    def add_j2(self, e0: int, e1: int, x: np.ndarray, tets: np.ndarray, elem_part: np.ndarray,
+               element_volume: np.ndarray, volume0: np.ndarray, statevars: np.ndarray, eqps_slot: int,
+               elem_K: tuple[np.ndarray, np.ndarray], nodal_pressure: np.ndarray | None = None):
+        """J2 elements e0 <= e < e1 from their state: ``statevars`` (e1 - e0, n) with tau' (MPa)
+        in columns 0..5 and eqps in ``eqps_slot``; (m,) current and reference volumes (mm^3);
+        ``elem_K`` (elem_mat (m,), mat_K (materials,) MPa) the bulk moduli; ``nodal_pressure``
+        (n,) MPa: the element's mean stress is the mean of its four nodes' (tet4-anp), None:
+        K ln J / J of its own J = v / V0 (plain tet)."""
+        elem_mat, mat_K = elem_K
+        anp = nodal_pressure is not None
+        j2_particle_sums(int(e0), int(e1), np.ascontiguousarray(tets), _f64(x), np.ascontiguousarray(elem_part),
+                         _f64(element_volume), _f64(volume0), _f64(statevars), int(eqps_slot), 1 if anp else 0,
+                         np.ascontiguousarray(elem_mat), _f64(mat_K), _f64(nodal_pressure) if anp else _EMPTY,
+                         self.volume, self.centroid, self.stress, self.mean, self.eqps)
+
+    def measures(self, with_stress: bool = True, with_eqps: bool = True) -> dict:
+        """{centroid (P, 3), volume (P,)} and, as asked, {stress (P, 6), mean_stress, von_mises
+        (P,) MPa} and {equivalent_plastic_strain (P,)}: the sums over the particle volume."""
+        vol = self.volume
+        safe = np.where(vol > 0, vol, 1.0)
+        out = {"centroid": self.centroid / safe[:, None], "volume": vol}
+        if with_stress:
+            total = self.stress.copy()
+            total[:, :3] += self.mean[:, None]
+            avg = total / safe[:, None]
+            out.update({"stress": avg, "mean_stress": mean_stress(avg), "von_mises": von_mises(avg)})
+        if with_eqps:
+            out["equivalent_plastic_strain"] = self.eqps / safe
+        return out
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 #: stand-ins for a missing ``stress`` or ``eqps`` (no rows: their sums are skipped)
