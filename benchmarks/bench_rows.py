@@ -15,7 +15,9 @@ figure a shared machine's load does not inflate on one thread), the fastest and 
 - ``row_new``: ``ParticleRecorder.record`` as shipped;
 - its pieces: ``stress_old`` (element_stresses + particle_measures), ``stress_new``
   (state_particle_measures), ``pairs`` (particle_pairs + contact_measures), ``surface_areas``,
-  and the compaction's other row observer, ``AffineKinetic.record`` (compaction.quasi_static);
+  and the compaction's other row observer, ``AffineKinetic.record`` (compaction.quasi_static;
+  ``affine_kinetic_old``: its session-7 form, the (n, 3) affine field and numpy sums, whose
+  ``mass @`` runs on OpenBLAS's threads unless OPENBLAS_NUM_THREADS=1);
 - ``step``: CPU seconds per step of the run (between its first and last history rows, rows
   included), and each row's share of the HISTORY_EVERY steps between rows.
 
@@ -93,6 +95,16 @@ def pieces(test, state) -> dict:
            "stress_old": stress_old, "stress_new": lambda: state_particle_measures(model, state),
            "pairs": pairs, "surface_areas": lambda: surface_areas(state.x, model.surface_triangles, model.surface_part, P)}
     if getattr(test, "kinetic", None) is not None:
+        from mpfem.compaction.quasi_static import affine_velocity
+
+        def affine_kinetic_old():  # session 7's AffineKinetic.record: the (n, 3) field, then numpy
+            v_aff, _ = affine_velocity(test.kinetic.walls, state)
+            dv = state.v - v_aff
+            mass = test.kinetic.mass
+            return (0.5 * float(mass @ np.einsum("ij,ij->i", v_aff, v_aff)),
+                    0.5 * float(mass @ np.einsum("ij,ij->i", dv, dv)))
+
+        out["affine_kinetic_old"] = affine_kinetic_old
         out["affine_kinetic"] = lambda: test.kinetic.record(state)
     return out
 
@@ -132,6 +144,9 @@ def main(argv=None) -> int:
             "row_share_of_loop_old": min(times["row_old"]) / (every * step_s),
             "row_share_of_loop_new": min(times["row_new"]) / (every * step_s),
             "row_speedup": min(times["row_old"]) / min(times["row_new"]),
+            "rows_with_affine_kinetic_cpu_s": {
+                "old": min(times["row_old"]) + min(times.get("affine_kinetic_old", [0.0])),
+                "new": min(times["row_new"]) + min(times.get("affine_kinetic", [0.0]))},
             "stress_max_rel_difference": float(np.abs(new["stress"] - old["stress"]).max()
                                                / np.abs(old["stress"]).max()),
             "volume_centroid_eqps_same_bits": all(new[k].tobytes() == old[k].tobytes()

@@ -124,3 +124,40 @@ def test_the_kinetic_split_survives_a_resume(tmp_path):
     assert first.summary["steps"] > spec.checkpoint_every  # the checkpoint lies inside the run
     for key in ("max_affine_ke_ie_ratio", "max_fluctuation_ke_ie_ratio"):
         assert first.summary[key] is not None and again.summary[key] == first.summary[key], key
+
+
+def test_split_kinetic_energies_are_the_affine_field_sums():
+    """``split_kinetic_energies`` (one serial pass, what ``AffineKinetic.record`` keeps per row)
+    against the (n, 3) affine field of ``affine_velocity`` summed in numpy (another code path):
+    six walls moving at different speeds on each axis, random positions, velocities and masses.
+    Both are sums of n positive terms (recursive summation: relative error at most (n + 4) eps
+    each), so (2 n + 8) eps bounds their difference; and affine + fluctuation + the cross term
+    sum m w.(v - w) is the whole kinetic energy (an identity) to the same bound."""
+    from types import SimpleNamespace
+
+    from mpfem.compaction.quasi_static import affine_velocity, split_kinetic_energies, wall_motion
+
+    class Wall:
+        def __init__(self, p0, velocity):
+            self.p0, self.velocity = np.asarray(p0, float), np.asarray(velocity, float)
+
+        def position(self, t):
+            return self.p0 + self.velocity * t
+
+    walls = []
+    for i, (vlo, vhi) in enumerate(((0.1, -0.3), (0.0, -0.2), (0.05, -0.5))):
+        walls += [Wall(np.eye(3)[i] * 0.0, np.eye(3)[i] * vlo), Wall(np.eye(3)[i] * 2.0, np.eye(3)[i] * vhi)]
+    n = 5000
+    rng = np.random.default_rng(3)
+    state = SimpleNamespace(x=rng.random((n, 3)) * 1.9, v=rng.normal(size=(n, 3)) * 0.1, t=0.3, dt=1e-3)
+    mass = rng.random(n) * 1e-6
+    affine, fluctuation = split_kinetic_energies(state.x, state.v, mass, *wall_motion(walls, state))
+    w, speed = affine_velocity(walls, state)
+    assert np.allclose(speed, [-0.4, -0.2, -0.55], rtol=1e-6)  # the walls' closing speeds
+    d = state.v - w
+    bound = (2 * n + 8) * np.finfo(float).eps
+    assert affine == pytest.approx(0.5 * np.sum(mass * np.sum(w * w, axis=1)), rel=bound)
+    assert fluctuation == pytest.approx(0.5 * np.sum(mass * np.sum(d * d, axis=1)), rel=bound)
+    total = 0.5 * np.sum(mass * np.sum(state.v * state.v, axis=1))
+    cross = np.sum(mass * np.sum(w * d, axis=1))
+    assert affine + fluctuation + cross == pytest.approx(total, rel=bound)

@@ -8,14 +8,19 @@ and last rows), it also keeps a snapshot: the surface node positions, three elem
 the surface triangles and the touching pairs. ``write`` adds them to compact.h5 (docs/hdf5.md) and writes
 particles.csv and coordination.png.
 
-Element stresses come straight from the kernels' state: the J2 state variables hold the
-deviatoric Kirchhoff stress tau' (Cauchy deviator tau' / J), the averaged-nodal-pressure tet
-the nodal Cauchy mean stress ``state.pressure`` (its element value the mean of its four nodes);
-plain tets have p = K ln J / J of their own J.
+The particle stresses come straight from the kernels' state (``state_particle_measures``): the
+J2 state variables hold the deviatoric Kirchhoff stress tau' (Cauchy deviator tau' / J), the
+averaged-nodal-pressure tet the nodal Cauchy mean stress ``state.pressure`` (its element value
+the mean of its four nodes); plain tets have p = K ln J / J of their own J. A J2 group's
+particle sums V0 tau' + v p take one serial pass over its elements (``post.ParticleSums.add_j2``),
+without the (m, 6) element stresses; elastic groups and the snapshots' surface fields use the
+element stresses (``element_stresses``, the force kernels' own).
 
-Cost (measured on the 8-granule test packing, 5300 tets, on a busy 2-core machine): a row
-about 4 ms (~2 % of the 50 steps between rows); a snapshot 12 bytes per surface node plus 12
-per surface triangle (float32), 46 kB there (38 kB in the file, gzip).
+Cost: a row 0.024 CPU s at 1,000 particles (719,089 tets, one thread, loaded machine; 0.073 s
+with the element stresses before session 8), 0.5 % of the 50 steps between rows
+(benchmarks/bench_rows.py, docs/performance.md "History rows at scale (session 8)"); a snapshot
+12 bytes per surface node plus 12 per surface triangle (float32), 46 kB on the 8-granule test
+packing (38 kB in the file, gzip).
 """
 
 from __future__ import annotations

@@ -17,33 +17,62 @@ only; the die and periodic cells give None.
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 #: Central-difference half-width of the walls' velocities, as a fraction of the increment.
 WALL_VELOCITY_EPS = 1e-3
 
 
-def affine_velocity(walls: list, state) -> tuple[np.ndarray, np.ndarray]:
-    """The walls' affine velocity field at the nodes (n, 3; mm/s) at t - dt/2, where the
-    half-step velocities live, and the closing speed vhi - vlo of each axis (3,; mm/s, from a
-    central difference of the walls' positions; zero at the first row, dt = 0). ``walls``: the
-    six walls, low then high on x, y, z."""
+def wall_motion(walls: list, state) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(lo, hi, vlo, vhi), each (3,): the walls' positions (mm) and velocities (mm/s, a central
+    difference of the positions; zero at the first row, dt = 0) on each axis at t - dt/2, where
+    the half-step velocities live. ``walls``: the six walls, low then high on x, y, z."""
     eps = WALL_VELOCITY_EPS * state.dt
     t = max(state.t - 0.5 * state.dt, eps)
-    v_aff = np.zeros_like(state.v)
-    speed = np.zeros(3)
+    lo, hi, vlo, vhi = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
     for i in range(3):
-        lo, hi = walls[2 * i], walls[2 * i + 1]
-        plo, phi = lo.position(t)[i], hi.position(t)[i]
+        wlo, whi = walls[2 * i], walls[2 * i + 1]
+        lo[i], hi[i] = wlo.position(t)[i], whi.position(t)[i]
         if eps > 0:
-            vlo = (lo.position(t + eps)[i] - lo.position(t - eps)[i]) / (2.0 * eps)
-            vhi = (hi.position(t + eps)[i] - hi.position(t - eps)[i]) / (2.0 * eps)
-        else:  # the first row, at rest
-            vlo = vhi = 0.0
-        s = (state.x[:, i] - plo) / (phi - plo)
-        v_aff[:, i] = vhi * s + vlo * (1.0 - s)
-        speed[i] = vhi - vlo
-    return v_aff, speed
+            vlo[i] = (wlo.position(t + eps)[i] - wlo.position(t - eps)[i]) / (2.0 * eps)
+            vhi[i] = (whi.position(t + eps)[i] - whi.position(t - eps)[i]) / (2.0 * eps)
+    return lo, hi, vlo, vhi
+
+
+def affine_velocity(walls: list, state) -> tuple[np.ndarray, np.ndarray]:
+    """The walls' affine velocity field at the nodes (n, 3; mm/s) at t - dt/2 and the closing
+    speed vhi - vlo of each axis (3,; mm/s), from ``wall_motion``."""
+    lo, hi, vlo, vhi = wall_motion(walls, state)
+    v_aff = np.zeros_like(state.v)
+    for i in range(3):
+        s = (state.x[:, i] - lo[i]) / (hi[i] - lo[i])
+        v_aff[:, i] = vhi[i] * s + vlo[i] * (1.0 - s)
+    return v_aff, vhi - vlo
+
+
+@nb.njit(cache=True)
+def split_kinetic_energies(x, v, mass, lo, hi, vlo, vhi):
+    """(affine, fluctuation) kinetic energies (mJ) of nodes at x (n, 3) mm with half-step
+    velocities v (n, 3) mm/s and masses (n,) t, one serial pass (no (n, 3) temporaries)::
+
+        s_i = (x_i - lo_i) / (hi_i - lo_i),   w_i = vhi_i s_i + vlo_i (1 - s_i)   (the affine field)
+        affine = sum_a m_a |w_a|^2 / 2,   fluctuation = sum_a m_a |v_a - w_a|^2 / 2
+    """
+    affine = 0.0
+    fluctuation = 0.0
+    for a in range(x.shape[0]):
+        ww = 0.0
+        dd = 0.0
+        for i in range(3):
+            s = (x[a, i] - lo[i]) / (hi[i] - lo[i])
+            w = vhi[i] * s + vlo[i] * (1.0 - s)
+            d = v[a, i] - w
+            ww += w * w
+            dd += d * d
+        affine += mass[a] * ww
+        fluctuation += mass[a] * dd
+    return 0.5 * affine, 0.5 * fluctuation
 
 
 class AffineKinetic:
@@ -59,10 +88,7 @@ class AffineKinetic:
         self.rows: list[tuple[float, float]] = []
 
     def record(self, state) -> None:
-        v_aff, _ = affine_velocity(self.walls, state)
-        dv = state.v - v_aff
-        self.rows.append((0.5 * float(self.mass @ np.einsum("ij,ij->i", v_aff, v_aff)),
-                          0.5 * float(self.mass @ np.einsum("ij,ij->i", dv, dv))))
+        self.rows.append(split_kinetic_energies(state.x, state.v, self.mass, *wall_motion(self.walls, state)))
 
     def checkpoint_state(self) -> dict:
         return {"rows": np.asarray(self.rows, dtype=np.float64).reshape(-1, 2)}
