@@ -1,6 +1,8 @@
-"""Per-particle sums of ``post.particles`` in one pass (numba, serial), with the bits of the numpy
-expressions they replace: ``np.bincount`` adds its weights bin by bin in input order, and each
-weight here is the same product, rounded the same way, as the numpy weight arrays.
+"""Per-particle sums of ``post.particles`` in one pass (numba, serial). ``particle_sums`` and
+``triangle_area_sums`` have the bits of the numpy expressions they replaced: ``np.bincount`` adds
+its weights bin by bin in input order, and each weight here is the same product, rounded the
+same way, as the numpy weight arrays. ``j2_particle_sums`` reads a J2 group's state instead of
+element stresses (below); it agrees with the element path to round-off.
 
 Element e of particle p = part[e], volume v_e (mm^3), corners x0..x3 (mm)::
 
@@ -54,7 +56,7 @@ def particle_sums(e0, e1, x, tets, part, v, stress, eqps, volume, centroid, stre
 
 
 @nb.njit(cache=True)
-def j2_particle_sums(e0, e1, tets, x, part, v, volume0, statevars, eqps_slot, p_source, elem_mat, mat_K, pressure,
+def j2_particle_sums(e0, e1, x, tets, part, v, volume0, statevars, eqps_slot, p_source, elem_mat, mat_K, pressure,
                      volume, centroid, deviator, mean, eqps_sum):
     """Add the sums of the module docstring of J2 elements e0 <= e < e1 (their state variables
     ``statevars`` (e1 - e0, n_state): tau' in columns 0..5, eqps in ``eqps_slot``) to ``volume``

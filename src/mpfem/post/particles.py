@@ -108,7 +108,7 @@ class ParticleSums:
         K ln J / J of its own J = v / V0 (plain tet)."""
         elem_mat, mat_K = elem_K
         anp = nodal_pressure is not None
-        j2_particle_sums(int(e0), int(e1), np.ascontiguousarray(tets), _f64(x), np.ascontiguousarray(elem_part),
+        j2_particle_sums(int(e0), int(e1), _f64(x), np.ascontiguousarray(tets), np.ascontiguousarray(elem_part),
                          _f64(element_volume), _f64(volume0), _f64(statevars), int(eqps_slot), 1 if anp else 0,
                          np.ascontiguousarray(elem_mat), _f64(mat_K), _f64(nodal_pressure) if anp else _EMPTY,
                          self.volume, self.centroid, self.stress, self.mean, self.eqps)
