@@ -60,6 +60,12 @@ TOLERANCE = 0.02
 SE_MARGIN = 2.0
 VERDICT_RULE = (f"met if |mean| + {SE_MARGIN:g} SE <= {100 * TOLERANCE:g} %, not met if |mean| - {SE_MARGIN:g} SE > "
                 f"{100 * TOLERANCE:g} %, else undecided (SE = std(d, ddof 1) / sqrt(n) over n packings)")
+#: Loading times that agree to this relative tolerance are the same (a float written to JSON and read
+#: back is the same to the bit; this only keeps a rounding from forcing a rerun).
+SAME_LOADING_RTOL = 1e-12
+#: Subfolder of the rows' folder for rows made at their own loading time, replaced by a rerun at
+#: the --loading-of run's (kept: they show what the loading time alone changes).
+OWN_LOADING = "own_loading"
 #: Name of the embedded default packing among the seeds.
 DEFAULT_PACKING = "default"
 
@@ -100,16 +106,36 @@ def row_path(out: Path, seed, name: str) -> Path:
     return out / f"seed{seed}_{name}.json"
 
 
-def run_seeds(seeds: list, runs: list, root: Path, out: Path, threads: int | None, to_density: float) -> None:
-    """Every run on every packing, one at a time; each row saved as it finishes, rows there kept."""
+def run_seeds(seeds: list, runs: list, root: Path, out: Path, threads: int | None, to_density: float,
+              loading_of: str | None = DEFAULT_RUN) -> None:
+    """Every run on every packing, one at a time; each row saved as it finishes, rows there kept.
+    ``loading_of``: every other run on a packing takes that run's loading time (``duration_s`` of
+    its row, run first if missing), so that the runs differ in their increment and springs only
+    (the default loading time grows with the mass-scaled cell's wave transit, which depends on the
+    target increment: 0-7 % on these packings); a row there made at another loading time is moved
+    to ``out``/OWN_LOADING and run again. None: each run at its own default loading time."""
     out.mkdir(parents=True, exist_ok=True)
     for seed in seeds:
         folder = packing_folder(seed, root)
-        for name in runs:
+        duration = None
+        order = ([loading_of] if loading_of else []) + [n for n in runs if n != loading_of]
+        for name in order:
             path = row_path(out, seed, name)
+            base = {} if folder is None else {"packing": folder}
+            if duration is not None:
+                base["duration"] = duration
             if path.is_file():
-                continue
-            row = run(name, to_density, threads, None if folder is None else {"packing": folder})
+                kept = json.loads(path.read_text())
+                if duration is None or abs(kept["duration_s"] / duration - 1.0) <= SAME_LOADING_RTOL:
+                    duration = kept["duration_s"] if name == loading_of else duration
+                    continue
+                (out / OWN_LOADING).mkdir(exist_ok=True)
+                path.rename(out / OWN_LOADING / path.name)
+            if name == loading_of and name not in runs:
+                raise SystemExit(f"--loading-of {name} is not among --runs and has no row on packing {seed}")
+            row = run(name, to_density, threads, base or None)
+            if name == loading_of:
+                duration = row["duration_s"]
             row["packing"] = folder if folder is not None else DEFAULT_PACKING
             row["packing_seed"] = seed
             path.write_text(json.dumps(row, indent=1))
@@ -212,6 +238,8 @@ def main() -> None:
                     "(default: --out)")
     ap.add_argument("--pair", action="append", help="CANDIDATE:REFERENCE to compare (repeatable; default "
                     f"{DEFAULT_RUN}:{own_reference(DEFAULT_RUN)})")
+    ap.add_argument("--loading-of", default=DEFAULT_RUN, help="every other run on a packing takes this run's "
+                    "loading time (default: the shipped default run's); 'own': each run its own default")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--to-density", type=float, default=0.85)
     ap.add_argument("--json", action="store_true")
@@ -220,7 +248,8 @@ def main() -> None:
     if args.seeds:
         if not args.out:
             raise SystemExit("--seeds needs --out (the rows' folder)")
-        run_seeds(parse_seeds(args.seeds), runs, Path(args.packings), Path(args.out), args.threads, args.to_density)
+        run_seeds(parse_seeds(args.seeds), runs, Path(args.packings), Path(args.out), args.threads, args.to_density,
+                  None if args.loading_of == "own" else args.loading_of)
     source = args.rows or args.out
     if not source:
         raise SystemExit("nothing to compare: give --rows or --seeds with --out")
