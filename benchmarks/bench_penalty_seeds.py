@@ -71,10 +71,11 @@ DEFAULT_PACKING = "default"
 
 
 def parse_seeds(text: str) -> list:
-    """``default,1-5,7`` -> ["default", 1, 2, 3, 4, 5, 7]."""
+    """``default,1-5,7`` -> ["default", 1, 2, 3, 4, 5, 7]; a part with a ``/`` is a packing folder
+    of its own (any packing, e.g. ``mpfem packing --n 216 --seed 1``), kept as given."""
     out = []
     for part in (p.strip() for p in text.split(",") if p.strip()):
-        if part == DEFAULT_PACKING:
+        if part == DEFAULT_PACKING or "/" in part:
             out.append(part)
         elif "-" in part:
             a, b = (int(x) for x in part.split("-", 1))
@@ -89,6 +90,8 @@ def packing_folder(seed, root: Path) -> str | None:
     embedded default's generator parameters when it is not there yet."""
     if seed == DEFAULT_PACKING:
         return None
+    if isinstance(seed, str):
+        return seed
     from mpfem.data.default_packing.make_default import PARAMS
     from mpfem.mesh.packing import mesh_packing, random_packing
     from mpfem.mesh.packing_io import write_packing
@@ -102,8 +105,13 @@ def packing_folder(seed, root: Path) -> str | None:
     return str(folder)
 
 
+def seed_label(seed) -> str:
+    """The packing's name in the rows: ``default``, the seed, or a given folder's name."""
+    return Path(seed).name if isinstance(seed, str) and "/" in seed else str(seed)
+
+
 def row_path(out: Path, seed, name: str) -> Path:
-    return out / f"seed{seed}_{name}.json"
+    return out / f"seed{seed_label(seed)}_{name}.json"
 
 
 def run_seeds(seeds: list, runs: list, root: Path, out: Path, threads: int | None, to_density: float,
@@ -137,7 +145,7 @@ def run_seeds(seeds: list, runs: list, root: Path, out: Path, threads: int | Non
             if name == loading_of:
                 duration = row["duration_s"]
             row["packing"] = folder if folder is not None else DEFAULT_PACKING
-            row["packing_seed"] = seed
+            row["packing_seed"] = seed if isinstance(seed, int) else seed_label(seed)
             path.write_text(json.dumps(row, indent=1))
             print(f"{path}: steps {row['steps']}, CPU {row['cpu_s']:.1f} s, Sigma_a {row['sigma_a_MPa']}",
                   file=sys.stderr)
@@ -154,8 +162,10 @@ def read_rows(spec: str) -> list:
 
 
 def _packing_order(seed: str) -> tuple:
-    """The embedded default first, then the seeds in numeric order."""
-    return (0, 0) if seed == DEFAULT_PACKING else (1, int(seed))
+    """The embedded default first, then the seeds in numeric order, then other packings by name."""
+    if seed == DEFAULT_PACKING:
+        return (0, 0, "")
+    return (1, int(seed), "") if seed.isdigit() else (2, 0, seed)
 
 
 def _verdict(mean: float, se: float) -> str:
