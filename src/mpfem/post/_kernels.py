@@ -34,6 +34,15 @@ import math
 import numba as nb
 
 
+@nb.njit(cache=True, inline="always")
+def _add_volume_and_centroid(e, p, w, x, tets, volume, centroid):
+    """volume[p] += v_e and centroid[p] += v_e c_e of element e (module docstring), w = v_e."""
+    volume[p] += w
+    a, b, c, d = tets[e, 0], tets[e, 1], tets[e, 2], tets[e, 3]
+    for i in range(3):
+        centroid[p, i] += w * ((((x[a, i] + x[b, i]) + x[c, i]) + x[d, i]) / 4.0)
+
+
 @nb.njit(cache=True)
 def particle_sums(e0, e1, x, tets, part, v, stress, eqps, volume, centroid, stress_sum, eqps_sum):
     """Add the sums of the module docstring of elements e0 <= e < e1 to ``volume`` (P,),
@@ -44,10 +53,7 @@ def particle_sums(e0, e1, x, tets, part, v, stress, eqps, volume, centroid, stre
     for e in range(e0, e1):
         p = part[e]
         w = v[e]
-        volume[p] += w
-        a, b, c, d = tets[e, 0], tets[e, 1], tets[e, 2], tets[e, 3]
-        for i in range(3):
-            centroid[p, i] += w * ((((x[a, i] + x[b, i]) + x[c, i]) + x[d, i]) / 4.0)
+        _add_volume_and_centroid(e, p, w, x, tets, volume, centroid)
         if with_stress:
             for k in range(6):
                 stress_sum[p, k] += w * stress[e, k]
@@ -68,10 +74,7 @@ def j2_particle_sums(e0, e1, x, tets, part, v, volume0, statevars, eqps_slot, p_
     for e in range(e0, e1):
         p = part[e]
         w = v[e]
-        volume[p] += w
-        a, b, c, d = tets[e, 0], tets[e, 1], tets[e, 2], tets[e, 3]
-        for i in range(3):
-            centroid[p, i] += w * ((((x[a, i] + x[b, i]) + x[c, i]) + x[d, i]) / 4.0)
+        _add_volume_and_centroid(e, p, w, x, tets, volume, centroid)
         k = e - e0
         eqps_sum[p] += w * statevars[k, eqps_slot]
         if not (w > 0.0 and w < math.inf):
@@ -83,7 +86,7 @@ def j2_particle_sums(e0, e1, x, tets, part, v, volume0, statevars, eqps_slot, p_
         for i in range(6):
             deviator[p, i] += v0 * statevars[k, i]
         if p_source == 1:
-            pm = 0.25 * (pressure[a] + pressure[b] + pressure[c] + pressure[d])
+            pm = 0.25 * (pressure[tets[e, 0]] + pressure[tets[e, 1]] + pressure[tets[e, 2]] + pressure[tets[e, 3]])
         else:
             J = w / v0
             pm = mat_K[elem_mat[e]] * math.log(J) / J
