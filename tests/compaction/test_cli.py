@@ -110,3 +110,54 @@ def test_campaign_path_continues_from_its_checkpoint(cube_packing, tmp_path):
     with pytest.raises(InputError, match="another run"):
         run_path(CompactionSpec(packing=str(cube_packing), path="closed-die", to_strain=0.06, duration=2e-5,
                                 checkpoint_every=50).to_json(), str(folder))
+
+
+def _datasets(path):
+    import h5py
+
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[()]) if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+def test_resume_on_another_thread_count_gives_the_same_bits(cube_packing, tmp_path):
+    """A run resumed from its checkpoint with ``--threads 2`` ends with the same history, bit for
+    bit, as the run uninterrupted on one thread (the solver's bits do not depend on the thread
+    count: tests/solver/test_thread_invariance.py), so a long run may continue on more cores;
+    any option that defines the run, given with ``--resume``, is refused with one line (exit 2)
+    instead of being ignored."""
+    import shutil
+
+    from mpfem.io.checkpoint import CHECKPOINT_FILE
+
+    def compact(*argv):
+        return subprocess.run([sys.executable, "-m", "mpfem", "compact", *argv, "--quiet", "--json"],
+                              capture_output=True, text=True, timeout=600)
+
+    whole = tmp_path / "whole"
+    proc = compact("--packing", str(cube_packing), "--to-strain", "0.02", "--duration", "2e-5",
+                   "--checkpoint-every", "70", "--threads", "1", "--out", str(whole))
+    assert proc.returncode == 0, proc.stderr
+    import h5py
+
+    with h5py.File(whole / CHECKPOINT_FILE, "r") as f:  # the resumed run has steps left to take
+        assert json.loads(f["mpfem_checkpoint/state/loop"].attrs["scalars"])["last_checkpoint"] < json.loads(
+            proc.stdout)["steps"]
+    resumed = tmp_path / "resumed"
+    resumed.mkdir()
+    for name in ("compaction.json", CHECKPOINT_FILE):
+        shutil.copy(whole / name, resumed / name)
+    proc = compact("--resume", str(resumed), "--threads", "2")
+    assert proc.returncode == 0, proc.stderr
+    a, b = _datasets(whole / "compact.h5"), _datasets(resumed / "compact.h5")
+    assert a.keys() == b.keys()
+    def same(x, y):
+        x, y = np.asarray(x), np.asarray(y)
+        return np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
+
+    differ = [k for k in a if not same(a[k], b[k])]
+    assert all("wall" in k for k in differ), differ  # wall-clock times only
+    proc = compact("--resume", str(resumed), "--to-density", "0.9")
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and "--to-density" in proc.stderr

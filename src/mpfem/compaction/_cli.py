@@ -132,6 +132,27 @@ def spec_kwargs(args, path: str | None = None) -> tuple[dict, str | None]:
     return kwargs, out
 
 
+#: Options that define a run: with ``--resume`` the run continues with the ones it was started
+#: with (its compaction.json), so giving one is refused rather than ignored.
+_RUN_OPTIONS = tuple(n for n in _OVERRIDES if n != "threads") + _TARGETS + (
+    "config", "path", "duration", "mass_scaling", "moduli", "out")
+
+
+def resumed_spec(args, spec):
+    """``--resume``: the run's own spec, with ``--threads`` if given (the same bits on any thread
+    count, so a checkpoint resumes on another; io.checkpoint.BIT_NEUTRAL_FIELDS). Any other run
+    option is an ``InputError``: it would be silently ignored."""
+    from dataclasses import replace
+
+    given = [n for n in _RUN_OPTIONS if getattr(args, n, None) not in (None, False)]
+    if given:
+        flags = ", ".join("--" + n.replace("_", "-") for n in given)
+        raise InputError("--resume", f"continues the run as it was started and takes no {flags}",
+                         "only --threads (and --quiet, --json, --pictures) go with --resume; change the run "
+                         "with a new one (--out)")
+    return replace(spec, threads=args.threads) if args.threads is not None else spec
+
+
 def with_moduli_probe(spec):
     """``--moduli``: the spec's programme (a plain run made one step) with a ``probe = "moduli"``
     step appended."""
@@ -220,7 +241,7 @@ def _compact(args) -> int:
         cfg = out / "compaction.json"
         if not cfg.is_file():
             raise InputError("--resume", f"{out} holds no compaction run (no compaction.json)")
-        spec = CompactionSpec.from_json(cfg.read_text())
+        spec = resumed_spec(args, CompactionSpec.from_json(cfg.read_text()))
     else:
         kwargs, file_out = spec_kwargs(args)
         kwargs.setdefault("checkpoint_every", CLI_CHECKPOINT_EVERY)

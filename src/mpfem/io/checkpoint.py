@@ -98,6 +98,26 @@ def spec_json(spec) -> str:
     return json.dumps(_encode_spec(spec, []), sort_keys=True)
 
 
+#: Spec fields that do not change a run's bits: the solver gives the same bits on any thread
+#: count (docs/performance.md "Threads"; tests/solver/test_thread_invariance.py), so a checkpoint resumes under a spec that differs from its own only
+#: in these (``mpfem compact --resume DIR --threads N``).
+BIT_NEUTRAL_FIELDS = ("threads",)
+
+
+def _without_bit_neutral(tree):
+    if isinstance(tree, dict):
+        return {k: _without_bit_neutral(v) for k, v in tree.items() if k not in BIT_NEUTRAL_FIELDS}
+    if isinstance(tree, list):
+        return [_without_bit_neutral(v) for v in tree]
+    return tree
+
+
+def same_run(text: str, spec) -> bool:
+    """Whether ``spec`` builds the run that wrote a checkpoint whose spec JSON is ``text``: the
+    same spec up to BIT_NEUTRAL_FIELDS."""
+    return _without_bit_neutral(json.loads(text)) == _without_bit_neutral(json.loads(spec_json(spec)))
+
+
 class _open:
     def __init__(self, path):
         self.path = checkpoint_file(path)

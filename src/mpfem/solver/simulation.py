@@ -234,11 +234,12 @@ class Simulation:
 
     def restore(self, path: str | Path) -> None:
         """Continue from the checkpoint at ``path`` (a file or a run's folder): this run must be
-        built from the spec that wrote it (``InputError`` otherwise)."""
-        from mpfem.io.checkpoint import read_checkpoint, spec_json
+        built from the spec that wrote it, up to its thread count (``io.checkpoint.same_run``;
+        ``InputError`` otherwise)."""
+        from mpfem.io.checkpoint import read_checkpoint, same_run
 
         saved, _, text = read_checkpoint(path)
-        if text != spec_json(self.spec):
+        if not same_run(text, self.spec):
             raise InputError("--resume", f"the checkpoint at {path} was written by another run",
                              "resume with the scene or compaction.json of the run that wrote it")
         self._start()
