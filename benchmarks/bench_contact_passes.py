@@ -93,12 +93,13 @@ def passes(d: dict) -> dict:
     springs grow_masses clears, the masses it grew), ``call()`` (timed) runs the pass once and
     returns its outputs."""
     from mpfem.contact import _kernels as CK
-    from mpfem.solver.contact_mass import grow_masses
+    from mpfem.solver.contact_mass import grow_masses, grow_scratch
 
     force, row = d["force"].copy(), d["row"].copy()
     shift, spread = d["part_shift"].copy(), d["part_spread"].copy()
     k_row, k_wall, mass, v = d["k_row"].copy(), np.zeros(d["n"]), d["mass0"].copy(), d["v"].copy()
     inv_mass = 1.0 / mass
+    scratch = grow_scratch(d["n"])
 
     def reset_scatter():
         force[:] = d["force"]
@@ -123,7 +124,7 @@ def passes(d: dict) -> dict:
         v[:] = d["v"]
 
     def grow():
-        out = grow_masses(k_row, k_wall, d["row0"], d["mass0"], mass, inv_mass, v, d["force"], 1e-7, 1.0, 1.0)
+        out = grow_masses(k_row, k_wall, d["row0"], d["mass0"], mass, inv_mass, v, d["force"], 1e-7, 1.0, 1.0, *scratch)
         return out, mass, v
 
     def nothing():

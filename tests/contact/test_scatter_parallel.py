@@ -19,7 +19,7 @@ import pytest
 
 from mpfem.contact import _kernels as CK
 from mpfem.contact.penalty import ParticleContact, part_members
-from mpfem.solver.contact_mass import grow_masses
+from mpfem.solver.contact_mass import grow_masses, grow_scratch
 
 from contact_setups import colliding_spheres
 
@@ -225,8 +225,9 @@ def test_grow_masses_gives_the_serial_bits():
     ref_out = _serial_grow(*ref)
     assert ref_out[2] > 100  # not vacuous
     for threads in (1, 2) if numba.config.NUMBA_NUM_THREADS >= 2 else (1,):
-        out, a = _on_threads(threads, grow_masses, *args)
+        out, a = _on_threads(threads, grow_masses, *args, *grow_scratch(n))
         assert out == ref_out
+        assert not a[len(args)].any()  # the flags (grew) left cleared for the next call
         assert all(x.tobytes() == y.tobytes() for x, y in zip(a[:8], ref[:8]))
 
 

@@ -13,7 +13,7 @@ import pytest
 import mpfem
 from mpfem.errors import InputError
 from mpfem.solver import _kernels as solver_kernels
-from mpfem.solver.contact_mass import grow_masses
+from mpfem.solver.contact_mass import grow_masses, grow_scratch
 
 #: Mass-scaling target (s): ~2x the unscaled element increment of these meshes (0.125 mm cells).
 TARGET_DT = 5.0e-8
@@ -136,7 +136,7 @@ def test_adding_mass_keeps_momentum_and_books_the_kinetic_energy():
     ke0 = solver_kernels.on_step_kinetic_energy(mass, v, force, inv_mass, half_dt)
     k_row0 = k_row.copy()  # grow_masses clears it
     d_energy, added, new_nodes, omega2 = grow_masses(k_row, k_row.copy(), row0, mass0, mass, inv_mass, v, force, half_dt,
-                                                     omega2_max, omega2_spring)
+                                                     omega2_max, omega2_spring, *grow_scratch(n))
     ke1 = solver_kernels.on_step_kinetic_energy(mass, v, force, inv_mass, half_dt)
     scale = np.abs(mass[:, None] * v).sum(0)
     assert new_nodes > 0 and added == pytest.approx((mass - mass0).sum(), rel=1e-12)

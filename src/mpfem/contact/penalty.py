@@ -373,8 +373,8 @@ class ParticleContact(CheckpointedTerm):
         """(slave nodes, row sums N/mm): ROW_SUM_HEADROOM times the row sums of the contact
         springs of every pair slot on each node at the last apply (module docstring), which the solver
         adds to the walls' springs on the same node."""
-        np.multiply(self.row, ROW_SUM_HEADROOM, out=self.row_used)
-        return self.slaves, self.row_used.copy()
+        nodes, k = self.row_springs()
+        return nodes, k.copy()
 
     def springs_changed(self) -> bool:
         """True (once) when the springs outgrew the row sums last handed out, or the pairs were
@@ -547,6 +547,13 @@ class ParticleContact(CheckpointedTerm):
             return 0.0
         depth = np.maximum(-self.p_g, 0.0)
         return float(0.5 * np.dot(depth, self.area[self._slot_owner()]))
+
+    def row_springs(self) -> tuple[np.ndarray, np.ndarray]:
+        """``penalty_springs`` without its copy: (slave nodes, the term's own ``row_used``), for a
+        caller that adds them at once (``solver.contact_mass``, at every step); valid until the
+        next ``apply``, never to be written."""
+        np.multiply(self.row, ROW_SUM_HEADROOM, out=self.row_used)
+        return self.slaves, self.row_used
 
 
 def mass_penalty_increment(model) -> float:

@@ -107,7 +107,8 @@ def add_near_springs(nodes, k, gap, skin, k_row):
 
 
 @nb.njit(cache=True, parallel=True)
-def grow_masses(k_row, k_wall, row0, mass0, mass, inv_mass, v, force, half_dt, omega2_max, omega2_spring):
+def grow_masses(k_row, k_wall, row0, mass0, mass, inv_mass, v, force, half_dt, omega2_max, omega2_spring,
+                grew, node_energy, node_added, block_grown, block_new, block_omega2):
     """Masses for the springs in ``k_row`` (module docstring), momentum kept; clears k_row and
     k_wall (the walls' part of k_row, N/mm, whose own frequency is held at omega2_spring).
 
@@ -122,15 +123,14 @@ def grow_masses(k_row, k_wall, row0, mass0, mass, inv_mass, v, force, half_dt, o
     updated by one loop index; the counts and the maximum are order-free, and dE and the mass
     added are summed afterwards serially in node order over the nodes made heavier (kept per
     node by the parallel pass), the order of a serial pass.
+
+    Scratch (the caller's, kept between calls, no allocation here): grew (n,) int8, all 0 on
+    entry and left so (the serial sum clears the flags it reads); node_energy, node_added (n,)
+    (read only where grew); block_grown, block_new (n_blocks,) int64 and block_omega2
+    (n_blocks,), n_blocks = ceil(n / BLOCK_NODES), overwritten.
     """
     n = k_row.shape[0]
     n_blocks = (n + BLOCK_NODES - 1) // BLOCK_NODES
-    block_grown = np.zeros(n_blocks, dtype=np.int64)
-    block_new = np.zeros(n_blocks, dtype=np.int64)
-    block_omega2 = np.zeros(n_blocks)
-    grew = np.zeros(n, dtype=np.int8)
-    node_energy = np.empty(n)
-    node_added = np.empty(n)
     for blk in prange(n_blocks):
         grown = 0
         new = 0
@@ -177,7 +177,16 @@ def grow_masses(k_row, k_wall, row0, mass0, mass, inv_mass, v, force, half_dt, o
             if grew[a]:
                 d_energy += node_energy[a]
                 added += node_added[a]
+                grew[a] = 0
     return d_energy, added, new_nodes, omega2
+
+
+def grow_scratch(n: int) -> tuple:
+    """The scratch arrays of ``grow_masses`` for n nodes (made once per model: a step allocates
+    nothing)."""
+    n_blocks = (n + BLOCK_NODES - 1) // BLOCK_NODES
+    return (np.zeros(n, dtype=np.int8), np.empty(n), np.empty(n), np.zeros(n_blocks, dtype=np.int64),
+            np.zeros(n_blocks, dtype=np.int64), np.zeros(n_blocks))
 
 
 class ContactMassScaling(CheckpointedTerm):
@@ -216,6 +225,7 @@ class ContactMassScaling(CheckpointedTerm):
         self.skin = WALL_SKIN_FRACTION * median_surface_edge(model)
         self.k_row = np.zeros(model.n_nodes)
         self.k_wall = np.zeros(model.n_nodes)
+        self._scratch = grow_scratch(model.n_nodes)
         self._work = self._added = 0.0
         self._nodes = 0
         self._omega2 = 0.0
@@ -227,16 +237,20 @@ class ContactMassScaling(CheckpointedTerm):
             if skin_springs is not None:  # a plane or cylinder wall: the add_near_springs pair below, over its looped nodes
                 skin_springs(self.skin, k_row, self.k_wall)
                 continue
+            rows = getattr(term, "row_springs", None)
+            if rows is not None:  # particle contact: its rows of the skin's slots, added without a copy
+                add_springs(k_row, *rows())
+                continue
             nodes, k = term.penalty_springs(model)
             gap = getattr(term, "gap", None)
             if gap is not None and gap.shape == nodes.shape:  # a wall: its springs within the skin
                 add_near_springs(nodes, k, gap, self.skin, k_row)
                 add_near_springs(nodes, k, gap, self.skin, self.k_wall)
-            else:  # particle contact (rows of its skin's slots), or a term whose contact is unknown
+            else:  # the periodic cell's contact (its ghosts' rows folded), or a term whose contact is unknown
                 add_springs(k_row, nodes, k)
         d_energy, added, new_nodes, self._omega2 = grow_masses(
             k_row, self.k_wall, self.row0, self.mass0, self.mass, self.inv_mass, state.v, state.force, 0.5 * state.dt,
-            self.omega2_max, self.omega2_spring)
+            self.omega2_max, self.omega2_spring, *self._scratch)
         self._work += d_energy
         self._added += added
         self._nodes += new_nodes
