@@ -119,27 +119,43 @@ def _accept(px, py, pz, b, t, sp, tri_part, allowed):
 @nb.njit(cache=True, parallel=True)
 def grid_candidates(slaves, slave_part, x, boxes, tri_part, allowed, cell_ptr, cell_tri, ox, oy, oz, h,
                     nx, ny, nz):
-    """Slave -> candidate triangle CSR (cand_ptr (s + 1,), cand_tri), slave-parallel, two passes."""
+    """Slave -> candidate triangle CSR (cand_ptr (s + 1,), cand_tri), slave-parallel, each box
+    tested once: a slave's accepted triangles are written, in its cell's order, into its own
+    room of a scratch list (room = its cell's length, an upper bound), then moved up into the
+    CSR. (Until session 9 two passes, one counting and one writing, made every test twice: two
+    thirds of a build's time, the same lists.)"""
     s = slaves.shape[0]
+    cell = np.empty(s, dtype=np.int64)
+    room = np.zeros(s + 1, dtype=np.int64)
+    for i in prange(s):
+        c = _point_cell(x, slaves[i], ox, oy, oz, h, nx, ny, nz)[3]
+        cell[i] = c
+        room[i + 1] = cell_ptr[c + 1] - cell_ptr[c]
+    for i in range(s):
+        room[i + 1] += room[i]
+    found = np.empty(room[s], dtype=np.int64)
     count = np.zeros(s + 1, dtype=np.int64)
     for i in prange(s):
-        px, py, pz, c = _point_cell(x, slaves[i], ox, oy, oz, h, nx, ny, nz)
-        n = 0
+        a = slaves[i]
+        px = x[a, 0]
+        py = x[a, 1]
+        pz = x[a, 2]
+        c = cell[i]
+        w = room[i]
         for q in range(cell_ptr[c], cell_ptr[c + 1]):
-            if _accept(px, py, pz, boxes, cell_tri[q], slave_part[i], tri_part, allowed):
-                n += 1
-        count[i + 1] = n
+            t = cell_tri[q]
+            if _accept(px, py, pz, boxes, t, slave_part[i], tri_part, allowed):
+                found[w] = t
+                w += 1
+        count[i + 1] = w - room[i]
     for i in range(s):
         count[i + 1] += count[i]
     cand = np.empty(count[s], dtype=np.int64)
     for i in prange(s):
-        px, py, pz, c = _point_cell(x, slaves[i], ox, oy, oz, h, nx, ny, nz)
+        lo = room[i]
         w = count[i]
-        for q in range(cell_ptr[c], cell_ptr[c + 1]):
-            t = cell_tri[q]
-            if _accept(px, py, pz, boxes, t, slave_part[i], tri_part, allowed):
-                cand[w] = t
-                w += 1
+        for q in range(count[i + 1] - w):
+            cand[w + q] = found[lo + q]
     return count, cand
 
 
