@@ -41,6 +41,10 @@ MAX_CELLS_PER_TRIANGLE = 8
 #: Integer type of ``cand_vtx`` (node numbers; the model's nodes fit int32, ``solver.model.INDEX``):
 #: 12 bytes per candidate facet in the narrow phase's stream.
 CANDIDATE_VERTEX_INDEX = np.int32
+#: Integer type of ``grid_candidates``' scratch list of triangle numbers (a model's triangles fit
+#: int32 like its nodes): its transient memory is 4 bytes per box test, a slave's cell length
+#: (~45 entries a slave: ~30 MB at 1,000 particles, ~300 MB at 10,000).
+CANDIDATE_SCRATCH_INDEX = np.int32
 
 
 @nb.njit(cache=True, parallel=True)
@@ -133,7 +137,7 @@ def grid_candidates(slaves, slave_part, x, boxes, tri_part, allowed, cell_ptr, c
         room[i + 1] = cell_ptr[c + 1] - cell_ptr[c]
     for i in range(s):
         room[i + 1] += room[i]
-    found = np.empty(room[s], dtype=np.int64)
+    found = np.empty(room[s], dtype=CANDIDATE_SCRATCH_INDEX)
     count = np.zeros(s + 1, dtype=np.int64)
     for i in prange(s):
         a = slaves[i]
@@ -202,6 +206,17 @@ def group_by_part(cand_ptr, cand_tri, tri_part):
                 slot_cand_ptr[j + 1] = q + 1
                 j += 1
     return slot_ptr, slot_part, slot_cand_ptr, grouped
+
+
+@nb.njit(cache=True, parallel=True)
+def candidate_vertices(tris, cand_tri, out):
+    """out[q] = tris[cand_tri[q]] (out (nnz, 3), CANDIDATE_VERTEX_INDEX): the candidates'
+    corners in one pass, candidate-parallel (numpy's gather and cast made an int64 copy first)."""
+    for q in prange(cand_tri.shape[0]):
+        t = cand_tri[q]
+        for j in range(3):
+            out[q, j] = tris[t, j]
+    return out
 
 
 @nb.njit(cache=True)
@@ -284,7 +299,8 @@ class BroadPhase:
         """``cand_vtx`` = tris[cand_tri]: the corners of every candidate facet in candidate order,
         so that the narrow phase streams them instead of one random read of ``tris`` per
         candidate (derived: made again after a checkpoint's restore)."""
-        self.cand_vtx = self.tris[self.cand_tri].astype(CANDIDATE_VERTEX_INDEX)
+        self.cand_vtx = candidate_vertices(self.tris, self.cand_tri, np.empty((self.cand_tri.shape[0], 3),
+                                                                            dtype=CANDIDATE_VERTEX_INDEX))
 
     def update(self, x: np.ndarray) -> bool:
         """Rebuild if some node moved more than skin / 2 since the last build; True if rebuilt."""
