@@ -16,7 +16,8 @@ arrays and evict the caches, as in a run), then each piece once, timed alone (pr
 - ``build``: ``BroadPhase.build`` at the state's positions (the same layout each round) and
   ``relayout``: ``ParticleContact._relayout`` after it (slot buffers, slot history carried, the
   scatter's lists); the build's kernels are timed inside it too (``build_parts``);
-- ``walls_apply``: the six walls' applies (their shared node-motion pass included).
+- ``walls_apply``: the six walls' applies (their shared node-motion pass included), first, as in
+  a step; each round is a new increment to the walls (their joint evaluation is made again).
 
 Prints CPU ms per call, median and fastest round, and the layout's and masses' SHA-1 (the same
 bits across code versions). The script runs on older code too (``PYTHONPATH`` to an export of
@@ -104,19 +105,29 @@ def run(particles: int, from_step: int, steps: int, rounds: int) -> dict:
     motion = walls[0]._motion
     saved = {"mass": mass.mass.copy(), "inv_mass": mass.inv_mass.copy(), "v": state.v.copy()}
 
+    def new_increment():
+        """Forget that the walls evaluated this (step, t): a round is a new increment to them."""
+        motion._at = None  # the node-motion pass the first wall makes at each increment
+        group = motion._group
+        if group is not None:
+            group._evaluated = group._skin_done = None
+            group._pending = [None] * len(group.walls)
+            group._skin_pending = [None] * len(group.walls)
+
     def walls_apply():
-        motion._at = None  # the pass the first wall makes at each increment
         for w in walls:
             w.apply(model, state)
 
-    pieces = {"contact_mass_apply": lambda: mass.apply(model, state), "build": lambda: contact.search.build(state.x),
-              "relayout": contact._relayout, "walls_apply": walls_apply}
+    # in the order of a step: the walls, then (after the contact) the masses
+    pieces = {"walls_apply": walls_apply, "contact_mass_apply": lambda: mass.apply(model, state),
+              "build": lambda: contact.search.build(state.x), "relayout": contact._relayout}
     cpu = {k: [] for k in pieces}
     parts: dict = {}
     undo = _timed_parts(parts)
     try:
         for _ in range(rounds):
             mass.mass[:], mass.inv_mass[:], state.v[:] = saved["mass"], saved["inv_mass"], saved["v"]
+            new_increment()
             sim.internal.apply(model, state)
             for k, f in pieces.items():
                 c0 = time.process_time()
