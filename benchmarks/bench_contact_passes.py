@@ -93,7 +93,7 @@ def passes(d: dict) -> dict:
     springs grow_masses clears, the masses it grew), ``call()`` (timed) runs the pass once and
     returns its outputs."""
     from mpfem.contact import _kernels as CK
-    from mpfem.solver.contact_mass import grow_masses, grow_scratch
+    from mpfem.solver.contact_mass import grow_masses, grow_scratch, no_rows
 
     force, row = d["force"].copy(), d["row"].copy()
     shift, spread = d["part_shift"].copy(), d["part_spread"].copy()
@@ -124,7 +124,7 @@ def passes(d: dict) -> dict:
         v[:] = d["v"]
 
     def grow():
-        out = grow_masses(k_row, k_wall, d["row0"], d["mass0"], mass, inv_mass, v, d["force"], 1e-7, 1.0, 1.0, *scratch)
+        out = grow_masses(k_row, k_wall, *no_rows(), d["row0"], d["mass0"], mass, inv_mass, v, d["force"], 1e-7, 1.0, 1.0, *scratch)
         return out, mass, v
 
     def nothing():

@@ -19,7 +19,7 @@ import pytest
 
 from mpfem.contact import _kernels as CK
 from mpfem.contact.penalty import ParticleContact, part_members
-from mpfem.solver.contact_mass import grow_masses, grow_scratch
+from mpfem.solver.contact_mass import grow_masses, grow_scratch, no_rows
 
 from contact_setups import colliding_spheres
 
@@ -225,10 +225,11 @@ def test_grow_masses_gives_the_serial_bits():
     ref_out = _serial_grow(*ref)
     assert ref_out[2] > 100  # not vacuous
     for threads in (1, 2) if numba.config.NUMBA_NUM_THREADS >= 2 else (1,):
-        out, a = _on_threads(threads, grow_masses, *args, *grow_scratch(n))
+        kernel_args = (*args[:2], *no_rows(), *args[2:])
+        out, a = _on_threads(threads, grow_masses, *kernel_args, *grow_scratch(n))
         assert out == ref_out
-        assert not a[len(args)].any()  # the flags (grew) left cleared for the next call
-        assert all(x.tobytes() == y.tobytes() for x, y in zip(a[:8], ref[:8]))
+        assert not a[len(kernel_args)].any()  # the flags (grew) left cleared for the next call
+        assert all(x.tobytes() == y.tobytes() for x, y in zip([a[0], a[1], *a[6:12]], ref[:8]))
 
 
 def test_a_restored_term_scatters_its_restored_slots(coarse_spheres):

@@ -7,13 +7,14 @@ energy balance closes and a resumed run has the same bits."""
 import copy
 import shutil
 
+import numba
 import numpy as np
 import pytest
 
 import mpfem
 from mpfem.errors import InputError
 from mpfem.solver import _kernels as solver_kernels
-from mpfem.solver.contact_mass import grow_masses, grow_scratch
+from mpfem.solver.contact_mass import grow_masses, grow_scratch, no_rows
 
 #: Mass-scaling target (s): ~2x the unscaled element increment of these meshes (0.125 mm cells).
 TARGET_DT = 5.0e-8
@@ -135,7 +136,7 @@ def test_adding_mass_keeps_momentum_and_books_the_kinetic_energy():
     p_half, p_on = (mass[:, None] * v).sum(0), (mass[:, None] * v + half_dt * force).sum(0)
     ke0 = solver_kernels.on_step_kinetic_energy(mass, v, force, inv_mass, half_dt)
     k_row0 = k_row.copy()  # grow_masses clears it
-    d_energy, added, new_nodes, omega2 = grow_masses(k_row, k_row.copy(), row0, mass0, mass, inv_mass, v, force, half_dt,
+    d_energy, added, new_nodes, omega2 = grow_masses(k_row, k_row.copy(), *no_rows(), row0, mass0, mass, inv_mass, v, force, half_dt,
                                                      omega2_max, omega2_spring, *grow_scratch(n))
     ke1 = solver_kernels.on_step_kinetic_energy(mass, v, force, inv_mass, half_dt)
     scale = np.abs(mass[:, None] * v).sum(0)
@@ -146,6 +147,47 @@ def test_adding_mass_keeps_momentum_and_books_the_kinetic_energy():
     assert omega2 <= omega2_max * (1 + 1e-12)  # every node with springs within the target's frequency
     springs = k_row0 > 0.0  # and on its springs alone within omega2_spring
     assert np.all(k_row0[springs] / mass[springs] <= omega2_spring * (1 + 1e-12))
+
+
+def test_rows_added_in_grow_masses_give_the_bits_of_add_springs():
+    """Particle contact's rows formed and added inside grow_masses (the path of a term whose rows
+    are the last springs) against row_springs' product added by add_springs before the call
+    (the other path): the same masses, velocities, returns and row_used, bit for bit, on 1 and 2
+    threads; some nodes carry wall springs too, some rows are zero, some nodes grow."""
+    from mpfem.contact.penalty import ROW_SUM_HEADROOM
+
+    rng = np.random.default_rng(9)
+    n = 9000  # over two BLOCK_NODES blocks
+    mass0 = rng.uniform(1e-9, 2e-9, n)
+    row0 = mass0 * (2.0 / 5e-8) ** 2
+    slaves = np.sort(rng.choice(n, n // 2, replace=False)).astype(np.int64)
+    rows = np.where(rng.uniform(size=slaves.size) < 0.8, rng.uniform(0.0, 5e3, slaves.size), 0.0)
+    k_wall = np.where(rng.uniform(size=n) < 0.1, rng.uniform(0.0, 3e3, n), 0.0)
+    v, force = rng.standard_normal((n, 3)), rng.standard_normal((n, 3)) * 1e-2
+    rest = (row0, mass0, 0.5e-8, (2.0 * 0.9 / 5e-8) ** 2, (0.9 / 5e-8) ** 2)
+    runs = []
+    for fused in (False, True):
+        for threads in (1, 2) if numba.config.NUMBA_NUM_THREADS >= 2 else (1,):
+            k_row, kw, mass, vv, used = k_wall.copy(), k_wall.copy(), mass0.copy(), v.copy(), np.zeros(slaves.size)
+            rows_args = no_rows()
+            if fused:
+                rows_at = np.full(n, -1, dtype=np.int32)
+                rows_at[slaves] = np.arange(slaves.size, dtype=np.int32)
+                rows_args = (rows_at, rows, ROW_SUM_HEADROOM, used)
+            else:
+                np.multiply(rows, ROW_SUM_HEADROOM, out=used)  # row_springs
+                solver_kernels.add_springs(k_row, slaves, used)
+            before = numba.get_num_threads()
+            numba.set_num_threads(threads)
+            try:
+                out = grow_masses(k_row, kw, *rows_args, rest[0], rest[1], mass, 1.0 / mass, vv, force, *rest[2:],
+                                  *grow_scratch(n))
+            finally:
+                numba.set_num_threads(before)
+            assert not k_row.any() and not kw.any()  # both cleared
+            runs.append((out, mass.tobytes(), vv.tobytes(), used.tobytes()))
+    assert runs[0][0][2] > 100  # nodes grew: not vacuous
+    assert all(r == runs[0] for r in runs[1:])
 
 
 def test_resume_gives_the_same_bits(tmp_path):

@@ -555,6 +555,13 @@ class ParticleContact(CheckpointedTerm):
         np.multiply(self.row, ROW_SUM_HEADROOM, out=self.row_used)
         return self.slaves, self.row_used
 
+    def spring_rows(self) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """What ``row_springs`` is made of, for a caller that forms it on its way
+        (``solver.contact_mass.grow_masses``): (slave nodes (each once), the row sums of the last
+        apply, ROW_SUM_HEADROOM, ``row_used``), the caller to set row_used = headroom * row (the
+        scatter compares the next row sums with it)."""
+        return self.slaves, self.row, ROW_SUM_HEADROOM, self.row_used
+
 
 def mass_penalty_increment(model) -> float:
     """The increment dt (s) of mass-based springs k = s m / dt^2: the mass-scaling target, or

@@ -83,6 +83,7 @@ from mpfem.contact.penalty import DEFAULT_SKIN_FRACTION
 from mpfem.contact.term_state import CheckpointedTerm
 from mpfem.contact.walls import median_surface_edge
 from mpfem.solver._kernels import add_springs
+from mpfem.solver.model import INDEX
 
 #: A wall's spring counts on a node once the node's gap is below this fraction of the median
 #: surface edge: the broad phase's default skin fraction, so walls and particles count the nodes
@@ -107,10 +108,15 @@ def add_near_springs(nodes, k, gap, skin, k_row):
 
 
 @nb.njit(cache=True, parallel=True)
-def grow_masses(k_row, k_wall, row0, mass0, mass, inv_mass, v, force, half_dt, omega2_max, omega2_spring,
-                grew, node_energy, node_added, block_grown, block_new, block_omega2):
+def grow_masses(k_row, k_wall, rows_at, rows, headroom, rows_used, row0, mass0, mass, inv_mass, v, force, half_dt,
+                omega2_max, omega2_spring, grew, node_energy, node_added, block_grown, block_new, block_omega2):
     """Masses for the springs in ``k_row`` (module docstring), momentum kept; clears k_row and
     k_wall (the walls' part of k_row, N/mm, whose own frequency is held at omega2_spring).
+
+    Particle contact's rows added on the way (``rows_at`` (n,) of size n, else empty: none):
+    node a with rows_at[a] = j >= 0 has rows_used[j] = headroom rows[j] written and added to
+    k_row[a] here, last (what ``ParticleContact.row_springs`` and ``add_springs`` would do before
+    the call, when its rows are the last springs added: the same sums, one pass less).
 
     For every node with k_row > 0: m_req = max((row0 + k_row) / omega2_max, k_wall / omega2_spring)
     (1/s^2 both); where m_req > m, the
@@ -131,12 +137,19 @@ def grow_masses(k_row, k_wall, row0, mass0, mass, inv_mass, v, force, half_dt, o
     """
     n = k_row.shape[0]
     n_blocks = (n + BLOCK_NODES - 1) // BLOCK_NODES
+    with_rows = rows_at.shape[0] > 0
     for blk in prange(n_blocks):
         grown = 0
         new = 0
         w2_max = 0.0
         for a in range(blk * BLOCK_NODES, min(n, (blk + 1) * BLOCK_NODES)):
             k = k_row[a]
+            if with_rows:
+                j = rows_at[a]
+                if j >= 0:
+                    r = rows[j] * headroom
+                    rows_used[j] = r
+                    k += r
             if k <= 0.0:
                 continue
             k_row[a] = 0.0
@@ -179,6 +192,11 @@ def grow_masses(k_row, k_wall, row0, mass0, mass, inv_mass, v, force, half_dt, o
                 added += node_added[a]
                 grew[a] = 0
     return d_energy, added, new_nodes, omega2
+
+
+def no_rows() -> tuple:
+    """The ``rows_at, rows, headroom, rows_used`` arguments of ``grow_masses`` for no rows."""
+    return np.zeros(0, dtype=INDEX), np.zeros(0), 0.0, np.zeros(0)
 
 
 def grow_scratch(n: int) -> tuple:
@@ -226,13 +244,22 @@ class ContactMassScaling(CheckpointedTerm):
         self.k_row = np.zeros(model.n_nodes)
         self.k_wall = np.zeros(model.n_nodes)
         self._scratch = grow_scratch(model.n_nodes)
+        # particle contact's rows go into grow_masses when no springs are added after them
+        rows = [t for t in self.terms if hasattr(t, "spring_rows")]
+        self._fused = rows[0] if len(rows) == 1 and self.terms[-1] is rows[0] else None
+        self._rows_at = None
+        self._no_rows = no_rows()
         self._work = self._added = 0.0
         self._nodes = 0
         self._omega2 = 0.0
 
     def apply(self, model, state) -> None:
         k_row = self.k_row
+        rows = self._no_rows
         for term in self.terms:
+            if term is self._fused:
+                rows = self._fused_rows(model)
+                continue
             skin_springs = getattr(term, "add_skin_springs", None)
             if skin_springs is not None:  # a plane or cylinder wall: the add_near_springs pair below, over its looped nodes
                 skin_springs(self.skin, k_row, self.k_wall)
@@ -249,11 +276,20 @@ class ContactMassScaling(CheckpointedTerm):
             else:  # the periodic cell's contact (its ghosts' rows folded), or a term whose contact is unknown
                 add_springs(k_row, nodes, k)
         d_energy, added, new_nodes, self._omega2 = grow_masses(
-            k_row, self.k_wall, self.row0, self.mass0, self.mass, self.inv_mass, state.v, state.force, 0.5 * state.dt,
+            k_row, self.k_wall, *rows, self.row0, self.mass0, self.mass, self.inv_mass, state.v, state.force, 0.5 * state.dt,
             self.omega2_max, self.omega2_spring, *self._scratch)
         self._work += d_energy
         self._added += added
         self._nodes += new_nodes
+
+    def _fused_rows(self, model) -> tuple:
+        """``grow_masses``' rows arguments of the particle contact term (``spring_rows``), with
+        its node -> slave index map (made at the first step)."""
+        slaves, row, headroom, row_used = self._fused.spring_rows()
+        if self._rows_at is None:
+            self._rows_at = np.full(model.n_nodes, -1, dtype=INDEX)
+            self._rows_at[slaves] = np.arange(slaves.shape[0], dtype=INDEX)
+        return self._rows_at, row, headroom, row_used
 
     def springs_changed(self) -> bool:
         """Always: the springs and masses are taken again at every step."""
