@@ -60,8 +60,11 @@ def triangle_boxes(tris, x, skin, boxes):
 
 
 @nb.njit(cache=True, inline="always")
-def _cell(v, origin, h, n):
-    i = int(math.floor((v - origin) / h))
+def _cell(v, origin, inv_h, n):
+    """The grid index along one axis of coordinate v (mm), clamped to [0, n): floor((v - origin)
+    inv_h), inv_h the inverse cell edge (1/mm; a product, not a division: any monotone rule gives
+    the same candidates, boxes and nodes being placed by the same one)."""
+    i = int(math.floor((v - origin) * inv_h))
     if i < 0:
         return 0
     if i >= n:
@@ -70,20 +73,20 @@ def _cell(v, origin, h, n):
 
 
 @nb.njit(cache=True, inline="always")
-def _cell_range(boxes, t, ox, oy, oz, h, nx, ny, nz):
+def _cell_range(boxes, t, ox, oy, oz, inv_h, nx, ny, nz):
     """(i0, i1, j0, j1, k0, k1): the grid cells, clamped to the grid, that box t overlaps."""
-    return (_cell(boxes[t, 0], ox, h, nx), _cell(boxes[t, 3], ox, h, nx),
-            _cell(boxes[t, 1], oy, h, ny), _cell(boxes[t, 4], oy, h, ny),
-            _cell(boxes[t, 2], oz, h, nz), _cell(boxes[t, 5], oz, h, nz))
+    return (_cell(boxes[t, 0], ox, inv_h, nx), _cell(boxes[t, 3], ox, inv_h, nx),
+            _cell(boxes[t, 1], oy, inv_h, ny), _cell(boxes[t, 4], oy, inv_h, ny),
+            _cell(boxes[t, 2], oz, inv_h, nz), _cell(boxes[t, 5], oz, inv_h, nz))
 
 
 @nb.njit(cache=True)
-def grid_fill(boxes, ox, oy, oz, h, nx, ny, nz):
+def grid_fill(boxes, ox, oy, oz, inv_h, nx, ny, nz):
     """Cell -> triangle CSR (cell_ptr (nx ny nz + 1,), cell_tri), serial in triangle order."""
     ncell = nx * ny * nz
     counts = np.zeros(ncell + 1, dtype=np.int64)
     for t in range(boxes.shape[0]):
-        i0, i1, j0, j1, k0, k1 = _cell_range(boxes, t, ox, oy, oz, h, nx, ny, nz)
+        i0, i1, j0, j1, k0, k1 = _cell_range(boxes, t, ox, oy, oz, inv_h, nx, ny, nz)
         for i in range(i0, i1 + 1):
             for j in range(j0, j1 + 1):
                 for k in range(k0, k1 + 1):
@@ -93,7 +96,7 @@ def grid_fill(boxes, ox, oy, oz, h, nx, ny, nz):
     cell_tri = np.empty(counts[ncell], dtype=np.int64)
     fill = counts[:ncell].copy()
     for t in range(boxes.shape[0]):
-        i0, i1, j0, j1, k0, k1 = _cell_range(boxes, t, ox, oy, oz, h, nx, ny, nz)
+        i0, i1, j0, j1, k0, k1 = _cell_range(boxes, t, ox, oy, oz, inv_h, nx, ny, nz)
         for i in range(i0, i1 + 1):
             for j in range(j0, j1 + 1):
                 for k in range(k0, k1 + 1):
@@ -104,12 +107,12 @@ def grid_fill(boxes, ox, oy, oz, h, nx, ny, nz):
 
 
 @nb.njit(cache=True, inline="always")
-def _point_cell(x, a, ox, oy, oz, h, nx, ny, nz):
+def _point_cell(x, a, ox, oy, oz, inv_h, nx, ny, nz):
     """(px, py, pz, c): node a's position and the grid cell it lies in (clamped to the grid)."""
     px = x[a, 0]
     py = x[a, 1]
     pz = x[a, 2]
-    return px, py, pz, (_cell(px, ox, h, nx) * ny + _cell(py, oy, h, ny)) * nz + _cell(pz, oz, h, nz)
+    return px, py, pz, (_cell(px, ox, inv_h, nx) * ny + _cell(py, oy, inv_h, ny)) * nz + _cell(pz, oz, inv_h, nz)
 
 
 @nb.njit(cache=True, inline="always")
@@ -121,7 +124,7 @@ def _accept(px, py, pz, b, t, sp, tri_part, allowed):
 
 
 @nb.njit(cache=True, parallel=True)
-def grid_candidates(slaves, slave_part, x, boxes, tri_part, allowed, cell_ptr, cell_tri, ox, oy, oz, h,
+def grid_candidates(slaves, slave_part, x, boxes, tri_part, allowed, cell_ptr, cell_tri, ox, oy, oz, inv_h,
                     nx, ny, nz):
     """Slave -> candidate triangle CSR (cand_ptr (s + 1,), cand_tri), slave-parallel, each box
     tested once: a slave's accepted triangles are written, in its cell's order, into its own
@@ -132,7 +135,7 @@ def grid_candidates(slaves, slave_part, x, boxes, tri_part, allowed, cell_ptr, c
     cell = np.empty(s, dtype=np.int64)
     room = np.zeros(s + 1, dtype=np.int64)
     for i in prange(s):
-        c = _point_cell(x, slaves[i], ox, oy, oz, h, nx, ny, nz)[3]
+        c = _point_cell(x, slaves[i], ox, oy, oz, inv_h, nx, ny, nz)[3]
         cell[i] = c
         room[i + 1] = cell_ptr[c + 1] - cell_ptr[c]
     for i in range(s):
@@ -284,9 +287,10 @@ class BroadPhase:
             return
         triangle_boxes(self.tris, x, self.skin, self.boxes)
         lo, h, (nx, ny, nz) = grid_shape(self.boxes, self._max_cells)
-        cell_ptr, cell_tri = grid_fill(self.boxes, lo[0], lo[1], lo[2], h, nx, ny, nz)
+        inv_h = 1.0 / h
+        cell_ptr, cell_tri = grid_fill(self.boxes, lo[0], lo[1], lo[2], inv_h, nx, ny, nz)
         self.cand_ptr, self.cand_tri = grid_candidates(self.slaves, self.slave_part, x, self.boxes, self.tri_part,
-                                                       self.allowed, cell_ptr, cell_tri, lo[0], lo[1], lo[2], h,
+                                                       self.allowed, cell_ptr, cell_tri, lo[0], lo[1], lo[2], inv_h,
                                                        nx, ny, nz)
         self.slot_ptr, self.slot_part, self.slot_cand_ptr, self.cand_tri = group_by_part(
             self.cand_ptr, self.cand_tri, self.tri_part)
