@@ -209,6 +209,23 @@ def test_resume_gives_the_same_bits(tmp_path):
         assert np.array_equal(again.history["energy"][key], values), key
 
 
+def test_rows_in_the_mass_pass_give_the_bits_of_the_copied_rows(runs, monkeypatch):
+    """The pressed block's run with the particle contact's rows formed inside grow_masses (the
+    scene's contact is the last spring term: the default path) against the same run with them
+    added by add_springs before the pass (ParticleContact without spring_rows: the path of a
+    contact that is not last): the same positions, masses and energies, bit for bit."""
+    from mpfem.contact.penalty import ParticleContact
+
+    monkeypatch.delattr(ParticleContact, "spring_rows")
+    again = mpfem.run(_scene(True))
+    whole = runs[True]
+    assert whole.summary["contact_mass_nodes"] > 0  # mass was added: not vacuous
+    assert np.array_equal(again.state.x, whole.state.x)
+    assert np.array_equal(again.model.masses.mass, whole.model.masses.mass)
+    for key, values in whole.history["energy"].items():
+        assert np.array_equal(again.history["energy"][key], values), key
+
+
 def test_option_is_checked():
     """A non-boolean option is an InputError naming the key."""
     scene = _scene()

@@ -264,9 +264,9 @@ class ContactMassScaling(CheckpointedTerm):
             if skin_springs is not None:  # a plane or cylinder wall: the add_near_springs pair below, over its looped nodes
                 skin_springs(self.skin, k_row, self.k_wall)
                 continue
-            rows = getattr(term, "row_springs", None)
-            if rows is not None:  # particle contact: its rows of the skin's slots, added without a copy
-                add_springs(k_row, *rows())
+            row_springs = getattr(term, "row_springs", None)
+            if row_springs is not None:  # particle contact: its rows of the skin's slots, added without a copy
+                add_springs(k_row, *row_springs())
                 continue
             nodes, k = term.penalty_springs(model)
             gap = getattr(term, "gap", None)
