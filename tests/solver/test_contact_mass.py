@@ -136,8 +136,8 @@ def test_adding_mass_keeps_momentum_and_books_the_kinetic_energy():
     p_half, p_on = (mass[:, None] * v).sum(0), (mass[:, None] * v + half_dt * force).sum(0)
     ke0 = solver_kernels.on_step_kinetic_energy(mass, v, force, inv_mass, half_dt)
     k_row0 = k_row.copy()  # grow_masses clears it
-    d_energy, added, new_nodes, omega2 = grow_masses(k_row, k_row.copy(), *no_rows(), row0, mass0, mass, inv_mass, v, force, half_dt,
-                                                     omega2_max, omega2_spring, *grow_scratch(n))
+    d_energy, added, new_nodes, omega2 = grow_masses(k_row, k_row.copy(), *no_rows(), row0, mass0, mass, inv_mass, v,
+                                                     force, half_dt, omega2_max, omega2_spring, *grow_scratch(n))
     ke1 = solver_kernels.on_step_kinetic_energy(mass, v, force, inv_mass, half_dt)
     scale = np.abs(mass[:, None] * v).sum(0)
     assert new_nodes > 0 and added == pytest.approx((mass - mass0).sum(), rel=1e-12)

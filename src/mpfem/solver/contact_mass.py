@@ -276,8 +276,8 @@ class ContactMassScaling(CheckpointedTerm):
             else:  # the periodic cell's contact (its ghosts' rows folded), or a term whose contact is unknown
                 add_springs(k_row, nodes, k)
         d_energy, added, new_nodes, self._omega2 = grow_masses(
-            k_row, self.k_wall, *rows, self.row0, self.mass0, self.mass, self.inv_mass, state.v, state.force, 0.5 * state.dt,
-            self.omega2_max, self.omega2_spring, *self._scratch)
+            k_row, self.k_wall, *rows, self.row0, self.mass0, self.mass, self.inv_mass, state.v, state.force,
+            0.5 * state.dt, self.omega2_max, self.omega2_spring, *self._scratch)
         self._work += d_energy
         self._added += added
         self._nodes += new_nodes
