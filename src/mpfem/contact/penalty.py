@@ -527,8 +527,10 @@ class ParticleContact(CheckpointedTerm):
         key = a * P + b
         keys, inv = np.unique(key, return_inverse=True)
         rows = keys.size
+        f = sign[:, None] * self.p_f[active]
         force = np.zeros((rows, 3))
-        np.add.at(force, inv, sign[:, None] * self.p_f[active])
+        for d in range(3):  # in slot order, as np.add.at sums (the same bits, without its overhead)
+            force[:, d] = np.bincount(inv, weights=f[:, d], minlength=rows)
         normal = np.bincount(inv, weights=self.p_fn[active], minlength=rows)
         area = 0.5 * np.bincount(inv, weights=self.area[owner], minlength=rows)
         return {"part_a": (keys // P).astype(np.int64), "part_b": (keys % P).astype(np.int64), "force": force,
