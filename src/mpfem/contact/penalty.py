@@ -373,8 +373,8 @@ class ParticleContact(CheckpointedTerm):
         """(slave nodes, row sums N/mm): ROW_SUM_HEADROOM times the row sums of the contact
         springs of every pair slot on each node at the last apply (module docstring), which the solver
         adds to the walls' springs on the same node."""
-        np.multiply(self.row, ROW_SUM_HEADROOM, out=self.row_used)
-        return self.slaves, self.row_used.copy()
+        nodes, k = self.row_springs()
+        return nodes, k.copy()
 
     def springs_changed(self) -> bool:
         """True (once) when the springs outgrew the row sums last handed out, or the pairs were
@@ -527,8 +527,10 @@ class ParticleContact(CheckpointedTerm):
         key = a * P + b
         keys, inv = np.unique(key, return_inverse=True)
         rows = keys.size
+        f = sign[:, None] * self.p_f[active]
         force = np.zeros((rows, 3))
-        np.add.at(force, inv, sign[:, None] * self.p_f[active])
+        for d in range(3):  # in slot order, as np.add.at sums (the same bits, without its overhead)
+            force[:, d] = np.bincount(inv, weights=f[:, d], minlength=rows)
         normal = np.bincount(inv, weights=self.p_fn[active], minlength=rows)
         area = 0.5 * np.bincount(inv, weights=self.area[owner], minlength=rows)
         return {"part_a": (keys // P).astype(np.int64), "part_b": (keys % P).astype(np.int64), "force": force,
@@ -547,6 +549,20 @@ class ParticleContact(CheckpointedTerm):
             return 0.0
         depth = np.maximum(-self.p_g, 0.0)
         return float(0.5 * np.dot(depth, self.area[self._slot_owner()]))
+
+    def row_springs(self) -> tuple[np.ndarray, np.ndarray]:
+        """``penalty_springs`` without its copy: (slave nodes, the term's own ``row_used``), for a
+        caller that adds them at once (``solver.contact_mass``, at every step); valid until the
+        next ``apply``, never to be written."""
+        np.multiply(self.row, ROW_SUM_HEADROOM, out=self.row_used)
+        return self.slaves, self.row_used
+
+    def spring_rows(self) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """What ``row_springs`` is made of, for a caller that forms it on its way
+        (``solver.contact_mass.grow_masses``): (slave nodes (each once), the row sums of the last
+        apply, ROW_SUM_HEADROOM, ``row_used``), the caller to set row_used = headroom * row (the
+        scatter compares the next row sums with it)."""
+        return self.slaves, self.row, ROW_SUM_HEADROOM, self.row_used
 
 
 def mass_penalty_increment(model) -> float:

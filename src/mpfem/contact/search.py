@@ -41,6 +41,10 @@ MAX_CELLS_PER_TRIANGLE = 8
 #: Integer type of ``cand_vtx`` (node numbers; the model's nodes fit int32, ``solver.model.INDEX``):
 #: 12 bytes per candidate facet in the narrow phase's stream.
 CANDIDATE_VERTEX_INDEX = np.int32
+#: Integer type of ``grid_candidates``' scratch list of triangle numbers (a model's triangles fit
+#: int32 like its nodes): its transient memory is 4 bytes per box test, a slave's cell length
+#: (~45 entries a slave: ~30 MB at 1,000 particles, ~300 MB at 10,000).
+CANDIDATE_SCRATCH_INDEX = np.int32
 
 
 @nb.njit(cache=True, parallel=True)
@@ -56,8 +60,11 @@ def triangle_boxes(tris, x, skin, boxes):
 
 
 @nb.njit(cache=True, inline="always")
-def _cell(v, origin, h, n):
-    i = int(math.floor((v - origin) / h))
+def _cell(v, origin, inv_h, n):
+    """The grid index along one axis of coordinate v (mm), clamped to [0, n): floor((v - origin)
+    inv_h), inv_h the inverse cell edge (1/mm; a product, not a division: any monotone rule gives
+    the same candidates, boxes and nodes being placed by the same one)."""
+    i = int(math.floor((v - origin) * inv_h))
     if i < 0:
         return 0
     if i >= n:
@@ -66,20 +73,20 @@ def _cell(v, origin, h, n):
 
 
 @nb.njit(cache=True, inline="always")
-def _cell_range(boxes, t, ox, oy, oz, h, nx, ny, nz):
+def _cell_range(boxes, t, ox, oy, oz, inv_h, nx, ny, nz):
     """(i0, i1, j0, j1, k0, k1): the grid cells, clamped to the grid, that box t overlaps."""
-    return (_cell(boxes[t, 0], ox, h, nx), _cell(boxes[t, 3], ox, h, nx),
-            _cell(boxes[t, 1], oy, h, ny), _cell(boxes[t, 4], oy, h, ny),
-            _cell(boxes[t, 2], oz, h, nz), _cell(boxes[t, 5], oz, h, nz))
+    return (_cell(boxes[t, 0], ox, inv_h, nx), _cell(boxes[t, 3], ox, inv_h, nx),
+            _cell(boxes[t, 1], oy, inv_h, ny), _cell(boxes[t, 4], oy, inv_h, ny),
+            _cell(boxes[t, 2], oz, inv_h, nz), _cell(boxes[t, 5], oz, inv_h, nz))
 
 
 @nb.njit(cache=True)
-def grid_fill(boxes, ox, oy, oz, h, nx, ny, nz):
+def grid_fill(boxes, ox, oy, oz, inv_h, nx, ny, nz):
     """Cell -> triangle CSR (cell_ptr (nx ny nz + 1,), cell_tri), serial in triangle order."""
     ncell = nx * ny * nz
     counts = np.zeros(ncell + 1, dtype=np.int64)
     for t in range(boxes.shape[0]):
-        i0, i1, j0, j1, k0, k1 = _cell_range(boxes, t, ox, oy, oz, h, nx, ny, nz)
+        i0, i1, j0, j1, k0, k1 = _cell_range(boxes, t, ox, oy, oz, inv_h, nx, ny, nz)
         for i in range(i0, i1 + 1):
             for j in range(j0, j1 + 1):
                 for k in range(k0, k1 + 1):
@@ -89,7 +96,7 @@ def grid_fill(boxes, ox, oy, oz, h, nx, ny, nz):
     cell_tri = np.empty(counts[ncell], dtype=np.int64)
     fill = counts[:ncell].copy()
     for t in range(boxes.shape[0]):
-        i0, i1, j0, j1, k0, k1 = _cell_range(boxes, t, ox, oy, oz, h, nx, ny, nz)
+        i0, i1, j0, j1, k0, k1 = _cell_range(boxes, t, ox, oy, oz, inv_h, nx, ny, nz)
         for i in range(i0, i1 + 1):
             for j in range(j0, j1 + 1):
                 for k in range(k0, k1 + 1):
@@ -100,12 +107,12 @@ def grid_fill(boxes, ox, oy, oz, h, nx, ny, nz):
 
 
 @nb.njit(cache=True, inline="always")
-def _point_cell(x, a, ox, oy, oz, h, nx, ny, nz):
+def _point_cell(x, a, ox, oy, oz, inv_h, nx, ny, nz):
     """(px, py, pz, c): node a's position and the grid cell it lies in (clamped to the grid)."""
     px = x[a, 0]
     py = x[a, 1]
     pz = x[a, 2]
-    return px, py, pz, (_cell(px, ox, h, nx) * ny + _cell(py, oy, h, ny)) * nz + _cell(pz, oz, h, nz)
+    return px, py, pz, (_cell(px, ox, inv_h, nx) * ny + _cell(py, oy, inv_h, ny)) * nz + _cell(pz, oz, inv_h, nz)
 
 
 @nb.njit(cache=True, inline="always")
@@ -117,29 +124,45 @@ def _accept(px, py, pz, b, t, sp, tri_part, allowed):
 
 
 @nb.njit(cache=True, parallel=True)
-def grid_candidates(slaves, slave_part, x, boxes, tri_part, allowed, cell_ptr, cell_tri, ox, oy, oz, h,
+def grid_candidates(slaves, slave_part, x, boxes, tri_part, allowed, cell_ptr, cell_tri, ox, oy, oz, inv_h,
                     nx, ny, nz):
-    """Slave -> candidate triangle CSR (cand_ptr (s + 1,), cand_tri), slave-parallel, two passes."""
+    """Slave -> candidate triangle CSR (cand_ptr (s + 1,), cand_tri), slave-parallel, each box
+    tested once: a slave's accepted triangles are written, in its cell's order, into its own
+    room of a scratch list (room = its cell's length, an upper bound), then moved up into the
+    CSR. (Until session 9 two passes, one counting and one writing, made every test twice: two
+    thirds of a build's time, the same lists.)"""
     s = slaves.shape[0]
+    cell = np.empty(s, dtype=np.int64)
+    room = np.zeros(s + 1, dtype=np.int64)
+    for i in prange(s):
+        c = _point_cell(x, slaves[i], ox, oy, oz, inv_h, nx, ny, nz)[3]
+        cell[i] = c
+        room[i + 1] = cell_ptr[c + 1] - cell_ptr[c]
+    for i in range(s):
+        room[i + 1] += room[i]
+    found = np.empty(room[s], dtype=CANDIDATE_SCRATCH_INDEX)
     count = np.zeros(s + 1, dtype=np.int64)
     for i in prange(s):
-        px, py, pz, c = _point_cell(x, slaves[i], ox, oy, oz, h, nx, ny, nz)
-        n = 0
+        a = slaves[i]
+        px = x[a, 0]
+        py = x[a, 1]
+        pz = x[a, 2]
+        c = cell[i]
+        w = room[i]
         for q in range(cell_ptr[c], cell_ptr[c + 1]):
-            if _accept(px, py, pz, boxes, cell_tri[q], slave_part[i], tri_part, allowed):
-                n += 1
-        count[i + 1] = n
+            t = cell_tri[q]
+            if _accept(px, py, pz, boxes, t, slave_part[i], tri_part, allowed):
+                found[w] = t
+                w += 1
+        count[i + 1] = w - room[i]
     for i in range(s):
         count[i + 1] += count[i]
     cand = np.empty(count[s], dtype=np.int64)
     for i in prange(s):
-        px, py, pz, c = _point_cell(x, slaves[i], ox, oy, oz, h, nx, ny, nz)
+        lo = room[i]
         w = count[i]
-        for q in range(cell_ptr[c], cell_ptr[c + 1]):
-            t = cell_tri[q]
-            if _accept(px, py, pz, boxes, t, slave_part[i], tri_part, allowed):
-                cand[w] = t
-                w += 1
+        for q in range(count[i + 1] - w):
+            cand[w + q] = found[lo + q]
     return count, cand
 
 
@@ -186,6 +209,17 @@ def group_by_part(cand_ptr, cand_tri, tri_part):
                 slot_cand_ptr[j + 1] = q + 1
                 j += 1
     return slot_ptr, slot_part, slot_cand_ptr, grouped
+
+
+@nb.njit(cache=True, parallel=True)
+def candidate_vertices(tris, cand_tri, out):
+    """out[q] = tris[cand_tri[q]] (out (nnz, 3), CANDIDATE_VERTEX_INDEX): the candidates'
+    corners in one pass, candidate-parallel (numpy's gather and cast made an int64 copy first)."""
+    for q in prange(cand_tri.shape[0]):
+        t = cand_tri[q]
+        for j in range(3):
+            out[q, j] = tris[t, j]
+    return out
 
 
 @nb.njit(cache=True)
@@ -253,9 +287,10 @@ class BroadPhase:
             return
         triangle_boxes(self.tris, x, self.skin, self.boxes)
         lo, h, (nx, ny, nz) = grid_shape(self.boxes, self._max_cells)
-        cell_ptr, cell_tri = grid_fill(self.boxes, lo[0], lo[1], lo[2], h, nx, ny, nz)
+        inv_h = 1.0 / h
+        cell_ptr, cell_tri = grid_fill(self.boxes, lo[0], lo[1], lo[2], inv_h, nx, ny, nz)
         self.cand_ptr, self.cand_tri = grid_candidates(self.slaves, self.slave_part, x, self.boxes, self.tri_part,
-                                                       self.allowed, cell_ptr, cell_tri, lo[0], lo[1], lo[2], h,
+                                                       self.allowed, cell_ptr, cell_tri, lo[0], lo[1], lo[2], inv_h,
                                                        nx, ny, nz)
         self.slot_ptr, self.slot_part, self.slot_cand_ptr, self.cand_tri = group_by_part(
             self.cand_ptr, self.cand_tri, self.tri_part)
@@ -268,7 +303,8 @@ class BroadPhase:
         """``cand_vtx`` = tris[cand_tri]: the corners of every candidate facet in candidate order,
         so that the narrow phase streams them instead of one random read of ``tris`` per
         candidate (derived: made again after a checkpoint's restore)."""
-        self.cand_vtx = self.tris[self.cand_tri].astype(CANDIDATE_VERTEX_INDEX)
+        self.cand_vtx = candidate_vertices(self.tris, self.cand_tri, np.empty((self.cand_tri.shape[0], 3),
+                                                                            dtype=CANDIDATE_VERTEX_INDEX))
 
     def update(self, x: np.ndarray) -> bool:
         """Rebuild if some node moved more than skin / 2 since the last build; True if rebuilt."""
