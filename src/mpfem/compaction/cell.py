@@ -92,7 +92,10 @@ COMPACTION_CONTACT_MASS_SCALING = True
 #: works there). With it on, the issue-14 probe match fails at the shipped defaults: one elastic
 #: sphere, sc, mesh 0.15, iso 8 %, probe 1e-3 (tests/compaction/test_moduli.py), the periodic
 #: cell's bulk response is 1234 MPa with selective scaling and 1355 without, the wall cell's
-#: 1388 either way (12.5 % against the 5 % claim; measured at contact scale 1.25), not explained.
+#: 1388 either way (12.5 % against the 5 % claim; measured at contact scale 1.25). Session 9: a state
+#: of the spinning frictionless sphere, not the scaling (the same discrete values with and without
+#: it; with friction 0.2 the periodic probe reads 1408.3 MPa either way: docs/compaction.md). Kept off
+#: until the slow match test is restated on a probe that cannot spin.
 PERIODIC_CONTACT_MASS_SCALING = False
 #: The cell's walls stand for the packing's mirror images (symmetry planes): their scale is the
 #: one that gives a node the spring of contact at COMPACTION_PENALTY_SCALE against its mirror
