@@ -78,7 +78,7 @@ def synthetic(parts: int, seed: int = 1) -> dict:
     k_row = np.zeros(n)
     k_row[slaves] = rng.random(s)
     return {"n": n, "slaves": slaves, "slave_part": slave_part, "tris": tris, "tri_local": tri_local,
-            "tri_size": rng.random(tris.shape[0]) + 0.1, "lists": lists, "p_near": p_near, "p_tri": p_tri,
+            "tri_size": rng.random(tris.shape[0]) + 0.1, "lists": lists, "slot_part": slot_part, "p_near": p_near, "p_tri": p_tri,
             "p_w": w / w.sum(axis=1, keepdims=True), "p_f": rng.normal(size=(m, 3)), "p_g": rng.normal(size=m),
             "p_k": rng.random(m), "p_e": rng.random(m), "p_d": rng.random(m), "p_dw": rng.random(m),
             "force": rng.normal(size=(n, 3)), "row": np.zeros(s), "row_used": rng.random(s) * 4.0,
@@ -93,6 +93,7 @@ def passes(d: dict) -> dict:
     springs grow_masses clears, the masses it grew), ``call()`` (timed) runs the pass once and
     returns its outputs."""
     from mpfem.contact import _kernels as CK
+    from mpfem.contact.penalty import MASTER_RECORD_COLUMNS
     from mpfem.solver.contact_mass import grow_masses
 
     force, row = d["force"].copy(), d["row"].copy()
@@ -103,10 +104,17 @@ def passes(d: dict) -> dict:
     def reset_scatter():
         force[:] = d["force"]
 
+    n_parts = d["members"][0].size - 1
+    slot_part = d["slot_part"]
+    part_master_ptr, master_pos = CK.master_order(slot_part, n_parts)
+    m_tri = np.empty((slot_part.size, 2), dtype=np.int32)
+    m_val = np.empty((slot_part.size, MASTER_RECORD_COLUMNS))
+    CK.master_records(master_pos, d["p_near"], d["p_tri"], d["p_k"], d["p_w"], d["p_f"], m_tri, m_val)
+
     def scatter():
         out = CK.scatter(d["slaves"], d["tris"], d["tri_local"], d["tri_size"], *d["members"], *d["lists"],
-                         d["p_near"], d["p_tri"], d["p_w"], d["p_f"], d["p_g"], d["p_k"], d["p_e"], d["p_d"],
-                         d["p_dw"], force, row, d["row_used"])
+                         part_master_ptr, m_tri, m_val, d["p_near"], d["p_tri"], d["p_f"], d["p_g"], d["p_k"],
+                         d["p_e"], d["p_d"], d["p_dw"], force, row, d["row_used"])
         return out, force, row
 
     def part_motion():

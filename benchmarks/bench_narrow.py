@@ -5,7 +5,9 @@ timed at every call (process CPU time; one thread is the figure that does not gr
 neighbours' load). Prints per run: slot-steps, visited slots (the "active" narrow phase skips the
 slots it proves clear), candidate facets per visited slot, CPU ns per visited slot and per
 candidate facet of a visited slot, and the same figures after ``--skip`` of the steps (past the
-first build's cold caches and the numba compilation, which the first call's time holds).
+first build's cold caches and the numba compilation, which the first call's time holds). The
+scatter (``contact._kernels.scatter``: every slot's forces and springs onto the nodes) is timed
+at every call too: CPU ns per slot (it walks every slot, visited or not), under ``scatter``.
 
     python benchmarks/bench_narrow.py [--particles 216] [--from-step 4000] [--steps 300] [--skip 0.25]
         [--threads 1] [--replay 20] [--json]
@@ -17,7 +19,8 @@ loose and few slots are visited).
 ``--replay R``: the run's last call of the kernel is made R more times, its mutable buffers
 restored before each call to what they held before it (the same visited slots each time), the median CPU ns
 per visited slot of those calls: the kernel's own cost with warm caches, beside the in-run figure
-(where the element pass has evicted them). The script runs on older code too (``PYTHONPATH`` to
+(where the element pass has evicted them); the scatter's last call likewise (it reads the slot
+buffers and adds to the forces and rows, so it is called again as it is). The script runs on older code too (``PYTHONPATH`` to
 an export of main): the before/after of a change of the kernel.
 """
 
@@ -100,7 +103,9 @@ def run(particles: int, steps: int, threads: int, skip: float, replay: int, from
             shutil.copy(cache / name, out_dir / name)
     test = CompactionTest(spec, out_dir=out_dir)
     kernel = CK.pair_forces
+    scatter = CK.scatter
     calls: list[tuple[float, int, int, int]] = []  # (cpu s, slots, visited, candidates) per call
+    scatters: list[tuple[float, int]] = []  # (cpu s, slots) per call of the scatter
     holder = {}
 
     def timed(*a):
@@ -110,6 +115,13 @@ def run(particles: int, steps: int, threads: int, skip: float, replay: int, from
         kernel(*a)
         calls.append((time.process_time() - c0, *_counts(holder["term"])))
         holder["args"] = a
+
+    def timed_scatter(*a):
+        c0 = time.process_time()
+        out = scatter(*a)
+        scatters.append((time.process_time() - c0, holder["term"].search.n_slots))
+        holder["scatter_args"] = a
+        return out
 
     build = test.simulation
 
@@ -121,10 +133,12 @@ def run(particles: int, steps: int, threads: int, skip: float, replay: int, from
 
     test.simulation = simulation
     CK.pair_forces = timed
+    CK.scatter = timed_scatter
     try:
         test.run(resume=from_step > 0)
     finally:
         CK.pair_forces = kernel
+        CK.scatter = scatter
         if out_dir is not None:
             shutil.rmtree(out_dir, ignore_errors=True)
     term = holder["term"]
@@ -141,6 +155,13 @@ def run(particles: int, steps: int, threads: int, skip: float, replay: int, from
         out[label] = {"calls": len(rows), "cpu_s": cpu, "slot_steps": slots, "visited": visited,
                       "visited_share": visited / max(slots, 1), "candidates_per_visit": cand / max(visited, 1),
                       "cpu_ns_per_visit": 1e9 * cpu / max(visited, 1), "cpu_ns_per_candidate": 1e9 * cpu / max(cand, 1)}
+    first = int(skip * len(scatters))
+    out["scatter"] = {}
+    for label, rows in (("all", scatters), ("late", scatters[first:])):
+        cpu = sum(r[0] for r in rows)
+        slots = sum(r[1] for r in rows)
+        out["scatter"][label] = {"calls": len(rows), "cpu_s": cpu, "slot_steps": slots,
+                                 "cpu_ns_per_slot": 1e9 * cpu / max(slots, 1)}
     # the positions at the last call and the slots' nearest facets: the same bits before and after a change
     out["x_sha1"] = hashlib.sha1(np.ascontiguousarray(holder["args"][1]).tobytes()).hexdigest()
     out["p_near_sha1"] = hashlib.sha1(term.p_near.tobytes()).hexdigest()
@@ -166,6 +187,15 @@ def run(particles: int, steps: int, threads: int, skip: float, replay: int, from
                          "cpu_ns_per_visit_median": 1e9 * med / max(visited, 1),
                          "cpu_ns_per_candidate_median": 1e9 * med / max(cand, 1),
                          "cpu_ns_per_visit_best": 1e9 * min(times) / max(visited, 1)}
+        times = []
+        for _ in range(replay):
+            c0 = time.process_time()
+            scatter(*holder["scatter_args"])
+            times.append(time.process_time() - c0)
+        slots = term.search.n_slots
+        out["scatter"]["replay"] = {"calls": replay, "slots": slots,
+                                    "cpu_ns_per_slot_median": 1e9 * statistics.median(times) / max(slots, 1),
+                                    "cpu_ns_per_slot_best": 1e9 * min(times) / max(slots, 1)}
     out["loadavg"] = list(os.getloadavg())
     return out
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from mpfem.contact import _kernels as CK
-from mpfem.contact.penalty import ParticleContact, part_members
+from mpfem.contact.penalty import MASTER_RECORD_COLUMNS, ParticleContact, part_members
 from mpfem.solver.contact_mass import grow_masses
 
 from contact_setups import colliding_spheres
@@ -73,11 +73,26 @@ def _slots(seed=5, parts=7, nodes=900, facets_per_part=60):
     p_tri = np.where(rng.random(n) < 0.6, p_near, -1)
     w = rng.random((n, 3)) + 0.01
     p_w = w / w.sum(axis=1, keepdims=True)
-    args = (slaves.astype(np.int64), tris, tri_local, rng.random(tris.shape[0]) + 0.1, *part_members(slave_part, parts),
-            *CK.part_slot_lists(slot_ptr, slot_part, slave_part, parts), p_near, p_tri, p_w,
-            rng.normal(size=(n, 3)), rng.normal(size=n), rng.random(n) * 1e3, rng.random(n), rng.random(n),
-            rng.normal(size=n), rng.normal(size=(nodes, 3)), np.zeros(s), rng.random(s) * 4e3)
-    return args, slot_ptr
+    buffers = {"p_near": p_near, "p_tri": p_tri, "p_w": p_w, "p_f": rng.normal(size=(n, 3)), "p_g": rng.normal(size=n),
+               "p_k": rng.random(n) * 1e3, "p_e": rng.random(n), "p_d": rng.random(n), "p_dw": rng.normal(size=n)}
+    head = (slaves.astype(np.int64), tris, tri_local, rng.random(tris.shape[0]) + 0.1)
+    tail = (rng.normal(size=(nodes, 3)), np.zeros(s), rng.random(s) * 4e3)  # force, row, row_used
+    args = scatter_args(head, part_members(slave_part, parts), CK.part_slot_lists(slot_ptr, slot_part, slave_part, parts),
+                        slot_part, parts, buffers, tail)
+    serial = (*head, slot_ptr, *buffers.values(), *tail)
+    return args, serial
+
+
+def scatter_args(head, members, lists, slot_part, parts, b, tail):
+    """The scatter's arguments: its master records made from the slot buffers b (what
+    ``pair_forces`` writes beside them, ``CK.master_records``)."""
+    n = slot_part.size
+    part_master_ptr, master_pos = CK.master_order(slot_part, parts)
+    m_tri = np.full((n, 2), -7, dtype=np.int32)
+    m_val = np.full((n, MASTER_RECORD_COLUMNS), np.nan)
+    CK.master_records(master_pos, b["p_near"], b["p_tri"], b["p_k"], b["p_w"], b["p_f"], m_tri, m_val)
+    return (*head, *members, *lists, part_master_ptr, m_tri, m_val, b["p_near"], b["p_tri"], b["p_f"], b["p_g"],
+            b["p_k"], b["p_e"], b["p_d"], b["p_dw"], *tail)
 
 
 def _serial_scatter(slaves, tris, tri_local, tri_size, slot_ptr, p_near, p_tri, p_w, p_f, p_g, p_k, p_e, p_d,
@@ -112,9 +127,9 @@ def _serial_scatter(slaves, tris, tri_local, tri_size, slot_ptr, p_near, p_tri, 
 
 
 def test_scatter_gives_the_serial_passs_bits_on_one_and_two_threads():
-    args, slot_ptr = _slots()
-    ref = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
-    ref_out = _serial_scatter(*ref[:4], slot_ptr, *ref[9:])
+    args, serial = _slots()
+    ref = [a.copy() if isinstance(a, np.ndarray) else a for a in serial]
+    ref_out = _serial_scatter(*ref)
     assert ref_out[3] > 100 and ref_out[6] > 0  # not vacuous: many acting slots, some rows grown
     runs = [_on_threads(t, CK.scatter, *args) for t in ((1, 2) if numba.config.NUMBA_NUM_THREADS >= 2 else (1,))]
     for out, a in runs:
@@ -133,7 +148,8 @@ def test_scatter_on_two_threads_is_the_one_thread_bits():
 def test_part_slot_lists_hold_each_slot_once_per_side_in_slot_order():
     """Slot j appears as 2 j under its slave's part and as 2 j + 1 under its facet's part,
     increasing within each part (logic of the layout the scatter's order rests on)."""
-    args, slot_ptr = _slots(seed=2)
+    args, serial = _slots(seed=2)
+    slot_ptr = serial[4]
     slot_slave, ptr, part_slot = args[6:9]
     slaves_part = np.repeat(np.arange(slot_ptr.size - 1), np.diff(slot_ptr))
     assert np.array_equal(slot_slave, slaves_part)
@@ -232,8 +248,10 @@ def test_grow_masses_gives_the_serial_bits():
 
 def test_a_restored_term_scatters_its_restored_slots(coarse_spheres):
     """A term restored from a checkpoint (a fresh term, bound, its state restored), with the
-    scatter's lists in the checkpoint and without them (a checkpoint written before session 7):
-    the same contact forces as the term it was captured from, bit for bit."""
+    scatter's lists and master records in the checkpoint, without the records (a checkpoint
+    written before session 9) and without the lists too (before session 7): the same contact
+    forces and master records as the term it was captured from, bit for bit. And the records that
+    ``pair_forces`` wrote in the run are the slot buffers' values in the master order."""
     from mpfem.solver.simulation import Simulation
 
     model = colliding_spheres(coarse_spheres)
@@ -241,10 +259,16 @@ def test_a_restored_term_scatters_its_restored_slots(coarse_spheres):
     Simulation(model, [term], duration=8e-6, history_every=10).run()
     forces = term.part_forces(model)
     assert term._n_active > 0 and np.abs(forces).max() > 0.0  # in contact at the end
+    at = term.master_pos
+    assert np.array_equal(term.m_tri[at], np.stack([term.p_near, term.p_tri], axis=1))
+    assert term.m_val[at].tobytes() == np.column_stack([term.p_k, term.p_w, term.p_f]).tobytes()
     saved = term.checkpoint_state()
-    old = {k: v for k, v in saved.items() if k not in ("slot_slave", "part_slot_ptr", "part_slot")}
-    for state in (saved, old):
+    records = ("master_pos", "part_master_ptr", "m_tri", "m_val")
+    no_records = {k: v for k, v in saved.items() if k not in records}
+    old = {k: v for k, v in no_records.items() if k not in ("slot_slave", "part_slot_ptr", "part_slot")}
+    for state in (saved, no_records, old):
         fresh = ParticleContact(friction=0.2)
         fresh.bind(model)
         fresh.restore_state(state)
         assert fresh.part_forces(model).tobytes() == forces.tobytes()
+        assert fresh.m_val.tobytes() == term.m_val.tobytes() and np.array_equal(fresh.m_tri, term.m_tri)

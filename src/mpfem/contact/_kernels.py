@@ -294,7 +294,7 @@ def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_t
 def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot_ptr, slot_cand_ptr, cand_tri,
                 cand_vtx, k_tri, k_node, mu, tau_max, area, relief, relief_prev, hist, p_near, p_tri, p_w, p_f, p_fn, p_g,
                 p_k, p_e, p_d, p_dw, k_at_node, slave_part, slot_part, part_shift, part_spread, p_clear, p_rel, p_eval,
-                margin):
+                margin, master_pos, m_tri, m_val):
     """Penalty (+ Coulomb friction if mu > 0) forces of every pair slot into the slot buffers.
 
     Slave-parallel; slave i writes only its slots j in slot_ptr[i]..slot_ptr[i + 1]. hist (n, 4)
@@ -314,6 +314,12 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
     ``part_motion``; slave_part of each slave, slot_part of each slot) exceeds ``margin`` (mm) is
     skipped: its outputs stay those of its last evaluation (p_dw 0) and p_eval[j] = 0; an evaluated
     slot gets p_eval[j] = 1 and, if it does not act, its new bound. p_clear empty: every slot.
+
+    Master records (for ``scatter``'s master side, read there in sequence): an evaluated slot j
+    also writes row m = master_pos[j] (``master_order``) of m_tri (nearest facet, acting facet or
+    -1; int32) and m_val (k, w_0..w_2, f_x..f_z), each field when and as it writes p_near,
+    p_tri, p_k, p_w, p_f: m_tri[master_pos[j]] == (p_near[j], p_tri[j]) and m_val[master_pos[j]]
+    == (p_k[j], p_w[j], p_f[j]) at all times (``master_records`` makes them from those).
     """
     nodal = k_at_node.shape[0] > 0
     skipping = p_clear.shape[0] > 0
@@ -343,6 +349,8 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
             p_g[j] = g
             p_dw[j] = 0.0
             p_near[j] = t
+            m = master_pos[j]
+            m_tri[m, 0] = t
             k = 0.0
             kn = 0.0
             if t >= 0:
@@ -355,6 +363,10 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
                 p_w[j, 0] = wa
                 p_w[j, 1] = wb
                 p_w[j, 2] = wc
+                m_val[m, 0] = k
+                m_val[m, 1] = wa
+                m_val[m, 2] = wb
+                m_val[m, 3] = wc
                 kn = k * (1.0 - relief * hist[j, 3])
                 if relief != relief_prev and hist[j, 3] != 0.0:
                     gp = hist[j, 4]
@@ -363,6 +375,7 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
                 hist[j, 4] = g
             if t < 0 or g >= 0.0:
                 p_tri[j] = -1
+                m_tri[m, 1] = -1
                 p_e[j] = 0.0
                 p_d[j] = 0.0
                 hist[j, 0] = 0.0
@@ -406,9 +419,16 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
                 hist[j, 1] = ty
                 hist[j, 2] = tz
             p_tri[j] = t
-            p_f[j, 0] = fn * nx + tx
-            p_f[j, 1] = fn * ny + ty
-            p_f[j, 2] = fn * nz + tz
+            m_tri[m, 1] = t
+            fx = fn * nx + tx
+            fy = fn * ny + ty
+            fz = fn * nz + tz
+            p_f[j, 0] = fx
+            p_f[j, 1] = fy
+            p_f[j, 2] = fz
+            m_val[m, 4] = fx
+            m_val[m, 5] = fy
+            m_val[m, 6] = fz
             p_fn[j] = fn
             p_e[j] = 0.5 * kn * g * g + 0.5 * (tx * tx + ty * ty + tz * tz) / k
             p_d[j] = d
@@ -447,9 +467,45 @@ def part_slot_lists(slot_ptr, slot_part, slave_part, n_parts):
     return slot_slave, part_slot_ptr, part_slot
 
 
+@nb.njit(cache=True)
+def master_order(slot_part, n_parts):
+    """The order of the slots' master records: by master part (slot_part), then by slot, the
+    order in which ``scatter`` walks each part's master side. Returns (part_master_ptr
+    (n_parts + 1,): CSR part -> its records, master_pos (n,): the record of each slot). A
+    counting sort, serial, O(n); done once per broad-phase build (``ParticleContact._resize_slots``)."""
+    n = slot_part.shape[0]
+    part_master_ptr = np.zeros(n_parts + 1, dtype=np.int64)
+    for j in range(n):
+        part_master_ptr[slot_part[j] + 1] += 1
+    for p in range(n_parts):
+        part_master_ptr[p + 1] += part_master_ptr[p]
+    fill = part_master_ptr[:n_parts].copy()
+    master_pos = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        p = slot_part[j]
+        master_pos[j] = fill[p]
+        fill[p] += 1
+    return part_master_ptr, master_pos
+
+
+@nb.njit(cache=True)
+def master_records(master_pos, p_near, p_tri, p_k, p_w, p_f, m_tri, m_val):
+    """The master records from the slot buffers (what ``pair_forces`` writes beside them):
+    m_tri[master_pos[j]] = (p_near[j], p_tri[j]), m_val[master_pos[j]] = (p_k[j], p_w[j, :],
+    p_f[j, :]). For a state restored from a checkpoint (an older one has no records)."""
+    for j in range(master_pos.shape[0]):
+        m = master_pos[j]
+        m_tri[m, 0] = p_near[j]
+        m_tri[m, 1] = p_tri[j]
+        m_val[m, 0] = p_k[j]
+        for c in range(3):
+            m_val[m, 1 + c] = p_w[j, c]
+            m_val[m, 4 + c] = p_f[j, c]
+
+
 @nb.njit(cache=True, parallel=True)
 def scatter(slaves, tris, tri_local, tri_size, part_slave_ptr, part_slave, slot_slave, part_slot_ptr, part_slot,
-            p_near, p_tri, p_w, p_f, p_g, p_k, p_e, p_d, p_dw, force, row, row_used):
+            part_master_ptr, m_tri, m_val, p_near, p_tri, p_f, p_g, p_k, p_e, p_d, p_dw, force, row, row_used):
     """Add the slot forces to the nodes and sum the row sums of the springs of every slot on every
     contact node (slave index), acting or not (a slot is a pair that may close before the next
     broad-phase rebuild): 2 k on the slave node, 2 w_i k on node i of its nearest facet (the
@@ -464,6 +520,11 @@ def scatter(slaves, tris, tri_local, tri_size, part_slave_ptr, part_slave, slot_
     in slot order, in that order: the same bits on any number of threads. Stored energy,
     dissipation and offset work are summed in a serial pass in slot order; the counts and maxima
     are order-free.
+
+    Memory: the slave side reads the slot buffers (p_near, p_tri, p_f, p_g, p_k) of P's own
+    slaves' slots, in sequence; the master side reads P's master records (m_tri, m_val from
+    ``pair_forces``, from part_master_ptr[P] on, ``master_order``) in sequence too, not the slot
+    buffers of slots spread over the neighbours' slaves.
 
     Returns (stored energy mJ, slip dissipation mJ, offset work mJ, active slots, deepest
     penetration into any other part mm, deepest penetration over the facet's mean edge, number
@@ -480,17 +541,17 @@ def scatter(slaves, tris, tri_local, tri_size, part_slave_ptr, part_slave, slot_
         acting = 0
         deepest = 0.0
         deepest_frac = 0.0
+        m = part_master_ptr[p]  # P's next master record
         for q in range(part_slot_ptr[p], part_slot_ptr[p + 1]):
-            j = part_slot[q] // 2
-            tn = p_near[j]
-            t = p_tri[j]
             if part_slot[q] % 2 == 0:  # slave side: slot j's slave node is in part p
+                j = part_slot[q] // 2
                 i = slot_slave[j]
                 g = -p_g[j]
                 if g > deepest:
                     deepest = g
-                if tn >= 0:
+                if p_near[j] >= 0:
                     row[i] += 2.0 * p_k[j]
+                t = p_tri[j]
                 if t < 0:
                     continue
                 a = slaves[i]
@@ -501,22 +562,24 @@ def scatter(slaves, tris, tri_local, tri_size, part_slave_ptr, part_slave, slot_
                 r = g / tri_size[t]
                 if r > deepest_frac:
                     deepest_frac = r
-            else:  # master side: slot j's facet is in part p
+            else:  # master side: the slot's facet is in part p, its record is m
+                tn = m_tri[m, 0]
+                t = m_tri[m, 1]
                 if tn >= 0:
-                    k = p_k[j]
-                    for m in range(3):
-                        row[tri_local[tn, m]] += 2.0 * p_w[j, m] * k
-                if t < 0:
-                    continue
-                fx = p_f[j, 0]
-                fy = p_f[j, 1]
-                fz = p_f[j, 2]
-                for m in range(3):
-                    b = tris[t, m]
-                    w = p_w[j, m]
-                    force[b, 0] -= w * fx
-                    force[b, 1] -= w * fy
-                    force[b, 2] -= w * fz
+                    k = m_val[m, 0]
+                    for c in range(3):
+                        row[tri_local[tn, c]] += 2.0 * m_val[m, 1 + c] * k
+                if t >= 0:
+                    fx = m_val[m, 4]
+                    fy = m_val[m, 5]
+                    fz = m_val[m, 6]
+                    for c in range(3):
+                        b = tris[t, c]
+                        w = m_val[m, 1 + c]
+                        force[b, 0] -= w * fx
+                        force[b, 1] -= w * fy
+                        force[b, 2] -= w * fz
+                m += 1
         grown_rows = 0
         for q in range(part_slave_ptr[p], part_slave_ptr[p + 1]):
             i = part_slave[q]

@@ -161,6 +161,10 @@ CLEARANCE_MARGIN_SKINS = 1e-6
 #: gap of the previous step (4, mm).
 HISTORY_COLUMNS = 5
 
+#: Columns of a slot's master record (``CK.pair_forces``, ``CK.scatter``): the spring k (N/mm),
+#: the nearest facet's weights w_0..w_2, the force on the slave node f_x..f_z (N).
+MASTER_RECORD_COLUMNS = 7
+
 
 class ParticleContact(CheckpointedTerm):
     """Penalty contact between the surfaces of different parts (a solver term).
@@ -338,6 +342,19 @@ class ParticleContact(CheckpointedTerm):
         self.p_clear = np.full(n if skipping else 0, -np.inf)  # every slot is evaluated after a build
         self.p_rel = np.zeros((n if skipping else 0, 3))
         self.p_eval = np.zeros(n if skipping else 0, dtype=np.int8)
+        self._resize_master_records()
+
+    def _resize_master_records(self) -> None:
+        """The master records in the broad phase's slot layout (``CK.master_order``), made from
+        the slot buffers (``CK.master_records``): after a relayout (fresh buffers) and after a
+        restore (an older checkpoint has no records). ``CK.pair_forces`` keeps them up to date
+        beside the slot buffers; ``CK.scatter``'s master side reads them in sequence."""
+        n = self.p_near.shape[0]
+        self.part_master_ptr, self.master_pos = CK.master_order(self.search.slot_part, self.part_shift.shape[0])
+        self.m_tri = np.full((n, 2), -1, dtype=np.int32)
+        self.m_val = np.zeros((n, MASTER_RECORD_COLUMNS))
+        CK.master_records(self.master_pos, self.p_near, self.p_tri, self.p_k, self.p_w, self.p_f, self.m_tri,
+                          self.m_val)
 
     def _relayout(self) -> None:
         """After a broad-phase rebuild: size the slot buffers, carry the slot history over."""
@@ -405,6 +422,7 @@ class ParticleContact(CheckpointedTerm):
     def restore_state(self, saved: dict) -> None:
         super().restore_state(saved)
         self.search.derive_candidate_vertices()  # derived from the restored candidates (older checkpoints lack it)
+        self._resize_master_records()  # likewise, from the restored slot buffers
 
     def _pairs(self, state, relief: float, relief_prev: float) -> None:
         bp = self.search
@@ -416,7 +434,7 @@ class ParticleContact(CheckpointedTerm):
                        self.tau_max or 0.0, self.area, relief, relief_prev, self.hist, self.p_near, self.p_tri, self.p_w,
                        self.p_f, self.p_fn, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, self.k_at_node,
                        self.slave_part, bp.slot_part, self.part_shift, self.part_spread, self.p_clear, self.p_rel,
-                       self.p_eval, CLEARANCE_MARGIN_SKINS * bp.skin)
+                       self.p_eval, CLEARANCE_MARGIN_SKINS * bp.skin, self.master_pos, self.m_tri, self.m_val)
         n = bp.n_slots
         self.n_slot_steps += n
         self.n_slot_visits += int(np.count_nonzero(self.p_eval)) if self.p_clear.size else n
@@ -438,8 +456,8 @@ class ParticleContact(CheckpointedTerm):
         self._pairs(state, relief, relief_prev)
         energy, dissipation, work, n_active, pen, frac, grown = CK.scatter(
             self.slaves, self.tris, self.tri_local, self.tri_size, self.part_slave_ptr, self.part_slave,
-            *self._slot_lists(), self.p_near, self.p_tri, self.p_w, self.p_f, self.p_g, self.p_k, self.p_e, self.p_d,
-            self.p_dw, state.force, self.row, self.row_used)
+            *self._slot_lists(), self.part_master_ptr, self.m_tri, self.m_val, self.p_near, self.p_tri, self.p_f,
+            self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, state.force, self.row, self.row_used)
         if self.friction > 0.0:
             self._FD += dissipation
         self._WK += work
@@ -495,8 +513,8 @@ class ParticleContact(CheckpointedTerm):
         """(P, 3) contact force on each part at the last apply (sums to zero: momentum)."""
         f = np.zeros((model.n_nodes, 3))
         CK.scatter(self.slaves, self.tris, self.tri_local, self.tri_size, self.part_slave_ptr, self.part_slave,
-                   *self._slot_lists(), self.p_near, self.p_tri, self.p_w, self.p_f, self.p_g, self.p_k, self.p_e,
-                   self.p_d, self.p_dw, f, np.zeros_like(self.row), self.row_used)
+                   *self._slot_lists(), self.part_master_ptr, self.m_tri, self.m_val, self.p_near, self.p_tri, self.p_f,
+                   self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, f, np.zeros_like(self.row), self.row_used)
         out = np.zeros((len(model.parts), 3))
         np.add.at(out, model.topology.node_part, f)
         return out
