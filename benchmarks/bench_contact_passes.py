@@ -93,7 +93,7 @@ def passes(d: dict) -> dict:
     springs grow_masses clears, the masses it grew), ``call()`` (timed) runs the pass once and
     returns its outputs."""
     from mpfem.contact import _kernels as CK
-    from mpfem.contact.penalty import MASTER_RECORD_COLUMNS
+    from mpfem.contact.penalty import MASTER_RECORD_COLUMNS, MASTER_RECORD_NODES
     from mpfem.solver.contact_mass import grow_masses
 
     force, row = d["force"].copy(), d["row"].copy()
@@ -107,14 +107,15 @@ def passes(d: dict) -> dict:
     n_parts = d["members"][0].size - 1
     slot_part = d["slot_part"]
     part_master_ptr, master_pos = CK.master_order(slot_part, n_parts)
-    m_tri = np.empty((slot_part.size, 2), dtype=np.int32)
+    m_node = np.empty((slot_part.size, MASTER_RECORD_NODES), dtype=np.int32)
     m_val = np.empty((slot_part.size, MASTER_RECORD_COLUMNS))
-    CK.master_records(master_pos, d["p_near"], d["p_tri"], d["p_k"], d["p_w"], d["p_f"], m_tri, m_val)
+    CK.master_records(master_pos, d["tris"], d["tri_local"], d["p_near"], d["p_tri"], d["p_k"], d["p_w"], d["p_f"],
+                      m_node, m_val)
 
     def scatter():
-        out = CK.scatter(d["slaves"], d["tris"], d["tri_local"], d["tri_size"], *d["members"], *d["lists"],
-                         part_master_ptr, m_tri, m_val, d["p_near"], d["p_tri"], d["p_f"], d["p_g"], d["p_k"],
-                         d["p_e"], d["p_d"], d["p_dw"], force, row, d["row_used"])
+        out = CK.scatter(d["slaves"], d["tri_size"], *d["members"], *d["lists"], part_master_ptr, m_node, m_val,
+                         d["p_near"], d["p_tri"], d["p_f"], d["p_g"], d["p_k"], d["p_e"], d["p_d"], d["p_dw"], force, row,
+                         d["row_used"])
         return out, force, row
 
     def part_motion():

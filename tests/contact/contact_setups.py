@@ -47,8 +47,8 @@ def pair_kernel(x, tris, tri_part, slave, v=None, dt=0.0, k=1000.0, mu=0.0, tau_
     import numpy as np
 
     from mpfem.contact import _kernels as CK
-    from mpfem.contact.penalty import (HISTORY_COLUMNS, MASTER_RECORD_COLUMNS, _edge_neighbours, _vertex_triangles,
-                                       part_members)
+    from mpfem.contact.penalty import (HISTORY_COLUMNS, MASTER_RECORD_COLUMNS, MASTER_RECORD_NODES, _edge_neighbours,
+                                       _vertex_triangles, part_members)
     from mpfem.contact.search import group_by_part
 
     tris = np.asarray(tris, dtype=np.int64)
@@ -64,17 +64,17 @@ def pair_kernel(x, tris, tri_part, slave, v=None, dt=0.0, k=1000.0, mu=0.0, tau_
            "p_g": np.zeros(n), "p_k": np.zeros(n), "p_e": np.zeros(n), "p_d": np.zeros(n), "p_dw": np.zeros(n)}
     slave_part = int(tri_part.max()) + 1  # a part of its own, apart from every facet's
     part_master_ptr, master_pos = CK.master_order(slot_part, slave_part + 1)
-    m_tri, m_val = np.full((n, 2), -1, dtype=np.int32), np.zeros((n, MASTER_RECORD_COLUMNS))
+    m_node, m_val = np.full((n, MASTER_RECORD_NODES), -1, dtype=np.int32), np.zeros((n, MASTER_RECORD_COLUMNS))
     CK.pair_forces(np.array([slave]), x, v, dt, tris, _edge_neighbours(tris), tris, vt_ptr, vt_tri, slot_ptr,
                    slot_cand_ptr, cand, tris[cand].astype(np.int32), np.full(tris.shape[0], k), np.array([k]), mu, tau_max, np.array([area]),
                    0.0, 0.0, hist, *out.values(), np.zeros(0), np.zeros(1, dtype=np.int64), slot_part,
                    np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int8), 0.0,
-                   master_pos, m_tri, m_val)
+                   master_pos, m_node, m_val)
     force = np.zeros_like(x)
     row = np.zeros(x.shape[0])  # slave index 0 and facet node ids share it here: forces only
     members = part_members(np.array([slave_part]), slave_part + 1)
     lists = CK.part_slot_lists(slot_ptr, slot_part, np.array([slave_part]), slave_part + 1)
-    CK.scatter(np.array([slave]), tris, tris, np.ones(tris.shape[0]), *members, *lists, part_master_ptr, m_tri, m_val,
+    CK.scatter(np.array([slave]), np.ones(tris.shape[0]), *members, *lists, part_master_ptr, m_node, m_val,
                out["p_near"], out["p_tri"], out["p_f"], out["p_g"], out["p_k"], out["p_e"], out["p_d"], out["p_dw"],
                force, row, np.zeros(x.shape[0]))
     out.update(slot_part=slot_part, hist=hist, force=force)

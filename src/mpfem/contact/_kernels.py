@@ -294,7 +294,7 @@ def _nearest(i, a, x, tris, tri_nbr, tri_local, vt_ptr, vt_tri, cand_ptr, cand_t
 def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot_ptr, slot_cand_ptr, cand_tri,
                 cand_vtx, k_tri, k_node, mu, tau_max, area, relief, relief_prev, hist, p_near, p_tri, p_w, p_f, p_fn, p_g,
                 p_k, p_e, p_d, p_dw, k_at_node, slave_part, slot_part, part_shift, part_spread, p_clear, p_rel, p_eval,
-                margin, master_pos, m_tri, m_val):
+                margin, master_pos, m_node, m_val):
     """Penalty (+ Coulomb friction if mu > 0) forces of every pair slot into the slot buffers.
 
     Slave-parallel; slave i writes only its slots j in slot_ptr[i]..slot_ptr[i + 1]. hist (n, 4)
@@ -316,10 +316,10 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
     slot gets p_eval[j] = 1 and, if it does not act, its new bound. p_clear empty: every slot.
 
     Master records (for ``scatter``'s master side, read there in sequence): an evaluated slot j
-    also writes row m = master_pos[j] (``master_order``) of m_tri (nearest facet, acting facet or
-    -1; int32) and m_val (k, w_0..w_2, f_x..f_z), each field when and as it writes p_near,
-    p_tri, p_k, p_w, p_f: m_tri[master_pos[j]] == (p_near[j], p_tri[j]) and m_val[master_pos[j]]
-    == (p_k[j], p_w[j], p_f[j]) at all times (``master_records`` makes them from those).
+    also writes row m = master_pos[j] (``master_order``) of m_node (int32: the nearest facet's
+    slave indices tri_local[p_near[j]], the acting facet's nodes tris[p_tri[j]]; -1 for none)
+    and m_val (k, w_0..w_2, f_x..f_z), each field when and as it writes p_near, p_tri, p_k, p_w,
+    p_f, so that the records are at all times what ``master_records`` makes from those.
     """
     nodal = k_at_node.shape[0] > 0
     skipping = p_clear.shape[0] > 0
@@ -350,7 +350,8 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
             p_dw[j] = 0.0
             p_near[j] = t
             m = master_pos[j]
-            m_tri[m, 0] = t
+            for c in range(3):
+                m_node[m, c] = tri_local[t, c] if t >= 0 else -1
             k = 0.0
             kn = 0.0
             if t >= 0:
@@ -375,7 +376,8 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
                 hist[j, 4] = g
             if t < 0 or g >= 0.0:
                 p_tri[j] = -1
-                m_tri[m, 1] = -1
+                for c in range(3):
+                    m_node[m, 3 + c] = -1
                 p_e[j] = 0.0
                 p_d[j] = 0.0
                 hist[j, 0] = 0.0
@@ -419,7 +421,9 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
                 hist[j, 1] = ty
                 hist[j, 2] = tz
             p_tri[j] = t
-            m_tri[m, 1] = t
+            m_node[m, 3] = i0
+            m_node[m, 4] = i1
+            m_node[m, 5] = i2
             fx = fn * nx + tx
             fy = fn * ny + ty
             fz = fn * nz + tz
@@ -489,23 +493,26 @@ def master_order(slot_part, n_parts):
 
 
 @nb.njit(cache=True)
-def master_records(master_pos, p_near, p_tri, p_k, p_w, p_f, m_tri, m_val):
-    """The master records from the slot buffers (what ``pair_forces`` writes beside them):
-    m_tri[master_pos[j]] = (p_near[j], p_tri[j]), m_val[master_pos[j]] = (p_k[j], p_w[j, :],
-    p_f[j, :]). For a state restored from a checkpoint (an older one has no records)."""
+def master_records(master_pos, tris, tri_local, p_near, p_tri, p_k, p_w, p_f, m_node, m_val):
+    """The master records from the slot buffers (what ``pair_forces`` writes beside them): at
+    m = master_pos[j], m_node[m, 0:3] = tri_local[p_near[j]] and m_node[m, 3:6] = tris[p_tri[j]]
+    (-1 where the slot has no such facet), m_val[m] = (p_k[j], p_w[j, :], p_f[j, :]). For a
+    state restored from a checkpoint (an older one has no records)."""
     for j in range(master_pos.shape[0]):
         m = master_pos[j]
-        m_tri[m, 0] = p_near[j]
-        m_tri[m, 1] = p_tri[j]
+        tn = p_near[j]
+        t = p_tri[j]
         m_val[m, 0] = p_k[j]
         for c in range(3):
+            m_node[m, c] = tri_local[tn, c] if tn >= 0 else -1
+            m_node[m, 3 + c] = tris[t, c] if t >= 0 else -1
             m_val[m, 1 + c] = p_w[j, c]
             m_val[m, 4 + c] = p_f[j, c]
 
 
 @nb.njit(cache=True, parallel=True)
-def scatter(slaves, tris, tri_local, tri_size, part_slave_ptr, part_slave, slot_slave, part_slot_ptr, part_slot,
-            part_master_ptr, m_tri, m_val, p_near, p_tri, p_f, p_g, p_k, p_e, p_d, p_dw, force, row, row_used):
+def scatter(slaves, tri_size, part_slave_ptr, part_slave, slot_slave, part_slot_ptr, part_slot,
+            part_master_ptr, m_node, m_val, p_near, p_tri, p_f, p_g, p_k, p_e, p_d, p_dw, force, row, row_used):
     """Add the slot forces to the nodes and sum the row sums of the springs of every slot on every
     contact node (slave index), acting or not (a slot is a pair that may close before the next
     broad-phase rebuild): 2 k on the slave node, 2 w_i k on node i of its nearest facet (the
@@ -522,9 +529,9 @@ def scatter(slaves, tris, tri_local, tri_size, part_slave_ptr, part_slave, slot_
     are order-free.
 
     Memory: the slave side reads the slot buffers (p_near, p_tri, p_f, p_g, p_k) of P's own
-    slaves' slots, in sequence; the master side reads P's master records (m_tri, m_val from
+    slaves' slots, in sequence; the master side reads P's master records (m_node, m_val from
     ``pair_forces``, from part_master_ptr[P] on, ``master_order``) in sequence too, not the slot
-    buffers of slots spread over the neighbours' slaves.
+    buffers of slots spread over the neighbours' slaves nor the facets' rows of tris, tri_local.
 
     Returns (stored energy mJ, slip dissipation mJ, offset work mJ, active slots, deepest
     penetration into any other part mm, deepest penetration over the facet's mean edge, number
@@ -563,18 +570,16 @@ def scatter(slaves, tris, tri_local, tri_size, part_slave_ptr, part_slave, slot_
                 if r > deepest_frac:
                     deepest_frac = r
             else:  # master side: the slot's facet is in part p, its record is m
-                tn = m_tri[m, 0]
-                t = m_tri[m, 1]
-                if tn >= 0:
+                if m_node[m, 0] >= 0:  # a nearest facet: its springs
                     k = m_val[m, 0]
                     for c in range(3):
-                        row[tri_local[tn, c]] += 2.0 * m_val[m, 1 + c] * k
-                if t >= 0:
+                        row[m_node[m, c]] += 2.0 * m_val[m, 1 + c] * k
+                if m_node[m, 3] >= 0:  # acting: its forces
                     fx = m_val[m, 4]
                     fy = m_val[m, 5]
                     fz = m_val[m, 6]
                     for c in range(3):
-                        b = tris[t, c]
+                        b = m_node[m, 3 + c]
                         w = m_val[m, 1 + c]
                         force[b, 0] -= w * fx
                         force[b, 1] -= w * fy

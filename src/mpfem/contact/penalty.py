@@ -164,6 +164,9 @@ HISTORY_COLUMNS = 5
 #: Columns of a slot's master record (``CK.pair_forces``, ``CK.scatter``): the spring k (N/mm),
 #: the nearest facet's weights w_0..w_2, the force on the slave node f_x..f_z (N).
 MASTER_RECORD_COLUMNS = 7
+#: Columns of a slot's master record of nodes: the nearest facet's slave indices (0-2, the rows
+#: its springs add to), the acting facet's model nodes (3-5, where its forces go); int32.
+MASTER_RECORD_NODES = 6
 
 
 class ParticleContact(CheckpointedTerm):
@@ -351,10 +354,10 @@ class ParticleContact(CheckpointedTerm):
         beside the slot buffers; ``CK.scatter``'s master side reads them in sequence."""
         n = self.p_near.shape[0]
         self.part_master_ptr, self.master_pos = CK.master_order(self.search.slot_part, self.part_shift.shape[0])
-        self.m_tri = np.full((n, 2), -1, dtype=np.int32)
+        self.m_node = np.full((n, MASTER_RECORD_NODES), -1, dtype=np.int32)
         self.m_val = np.zeros((n, MASTER_RECORD_COLUMNS))
-        CK.master_records(self.master_pos, self.p_near, self.p_tri, self.p_k, self.p_w, self.p_f, self.m_tri,
-                          self.m_val)
+        CK.master_records(self.master_pos, self.tris, self.tri_local, self.p_near, self.p_tri, self.p_k, self.p_w,
+                          self.p_f, self.m_node, self.m_val)
 
     def _relayout(self) -> None:
         """After a broad-phase rebuild: size the slot buffers, carry the slot history over."""
@@ -434,7 +437,7 @@ class ParticleContact(CheckpointedTerm):
                        self.tau_max or 0.0, self.area, relief, relief_prev, self.hist, self.p_near, self.p_tri, self.p_w,
                        self.p_f, self.p_fn, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, self.k_at_node,
                        self.slave_part, bp.slot_part, self.part_shift, self.part_spread, self.p_clear, self.p_rel,
-                       self.p_eval, CLEARANCE_MARGIN_SKINS * bp.skin, self.master_pos, self.m_tri, self.m_val)
+                       self.p_eval, CLEARANCE_MARGIN_SKINS * bp.skin, self.master_pos, self.m_node, self.m_val)
         n = bp.n_slots
         self.n_slot_steps += n
         self.n_slot_visits += int(np.count_nonzero(self.p_eval)) if self.p_clear.size else n
@@ -455,8 +458,8 @@ class ParticleContact(CheckpointedTerm):
         self._relief = relief
         self._pairs(state, relief, relief_prev)
         energy, dissipation, work, n_active, pen, frac, grown = CK.scatter(
-            self.slaves, self.tris, self.tri_local, self.tri_size, self.part_slave_ptr, self.part_slave,
-            *self._slot_lists(), self.part_master_ptr, self.m_tri, self.m_val, self.p_near, self.p_tri, self.p_f,
+            self.slaves, self.tri_size, self.part_slave_ptr, self.part_slave,
+            *self._slot_lists(), self.part_master_ptr, self.m_node, self.m_val, self.p_near, self.p_tri, self.p_f,
             self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, state.force, self.row, self.row_used)
         if self.friction > 0.0:
             self._FD += dissipation
@@ -512,8 +515,8 @@ class ParticleContact(CheckpointedTerm):
     def part_forces(self, model) -> np.ndarray:
         """(P, 3) contact force on each part at the last apply (sums to zero: momentum)."""
         f = np.zeros((model.n_nodes, 3))
-        CK.scatter(self.slaves, self.tris, self.tri_local, self.tri_size, self.part_slave_ptr, self.part_slave,
-                   *self._slot_lists(), self.part_master_ptr, self.m_tri, self.m_val, self.p_near, self.p_tri, self.p_f,
+        CK.scatter(self.slaves, self.tri_size, self.part_slave_ptr, self.part_slave,
+                   *self._slot_lists(), self.part_master_ptr, self.m_node, self.m_val, self.p_near, self.p_tri, self.p_f,
                    self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, f, np.zeros_like(self.row), self.row_used)
         out = np.zeros((len(model.parts), 3))
         np.add.at(out, model.topology.node_part, f)
