@@ -109,11 +109,12 @@ def passes(d: dict) -> dict:
     part_master_ptr, master_pos = CK.master_order(slot_part, n_parts)
     m_node = np.empty((slot_part.size, MASTER_RECORD_NODES), dtype=np.int32)
     m_val = np.empty((slot_part.size, MASTER_RECORD_COLUMNS))
-    CK.master_records(master_pos, d["tris"], d["tri_local"], d["p_near"], d["p_tri"], d["p_k"], d["p_w"], d["p_f"],
-                      m_node, m_val)
+    CK.master_records(master_pos, d["tris"], d["p_near"], d["p_tri"], d["p_k"], d["p_w"], d["p_f"], m_node, m_val)
+    node_slave = np.full(d["n"], -1, dtype=np.int32)
+    node_slave[d["slaves"]] = np.arange(d["slaves"].size, dtype=np.int32)
 
     def scatter():
-        out = CK.scatter(d["slaves"], d["tri_size"], *d["members"], *d["lists"], part_master_ptr, m_node, m_val,
+        out = CK.scatter(d["slaves"], node_slave, d["tri_size"], *d["members"], *d["lists"], part_master_ptr, m_node, m_val,
                          d["p_near"], d["p_tri"], d["p_f"], d["p_g"], d["p_k"], d["p_e"], d["p_d"], d["p_dw"], force, row,
                          d["row_used"])
         return out, force, row

@@ -74,7 +74,8 @@ def pair_kernel(x, tris, tri_part, slave, v=None, dt=0.0, k=1000.0, mu=0.0, tau_
     row = np.zeros(x.shape[0])  # slave index 0 and facet node ids share it here: forces only
     members = part_members(np.array([slave_part]), slave_part + 1)
     lists = CK.part_slot_lists(slot_ptr, slot_part, np.array([slave_part]), slave_part + 1)
-    CK.scatter(np.array([slave]), np.ones(tris.shape[0]), *members, *lists, part_master_ptr, m_node, m_val,
+    node_slave = np.arange(x.shape[0], dtype=np.int32)  # the rows by node id here (above)
+    CK.scatter(np.array([slave]), node_slave, np.ones(tris.shape[0]), *members, *lists, part_master_ptr, m_node, m_val,
                out["p_near"], out["p_tri"], out["p_f"], out["p_g"], out["p_k"], out["p_e"], out["p_d"], out["p_dw"],
                force, row, np.zeros(x.shape[0]))
     out.update(slot_part=slot_part, hist=hist, force=force)

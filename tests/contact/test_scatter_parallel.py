@@ -75,22 +75,24 @@ def _slots(seed=5, parts=7, nodes=900, facets_per_part=60):
     p_w = w / w.sum(axis=1, keepdims=True)
     buffers = {"p_near": p_near, "p_tri": p_tri, "p_w": p_w, "p_f": rng.normal(size=(n, 3)), "p_g": rng.normal(size=n),
                "p_k": rng.random(n) * 1e3, "p_e": rng.random(n), "p_d": rng.random(n), "p_dw": rng.normal(size=n)}
-    head = (slaves.astype(np.int64), rng.random(tris.shape[0]) + 0.1)  # slaves, tri_size
+    node_slave = np.full(nodes, -1, dtype=np.int32)
+    node_slave[slaves] = np.arange(s, dtype=np.int32)
+    head = (slaves.astype(np.int64), node_slave, rng.random(tris.shape[0]) + 0.1)  # slaves, node_slave, tri_size
     tail = (rng.normal(size=(nodes, 3)), np.zeros(s), rng.random(s) * 4e3)  # force, row, row_used
-    args = scatter_args(head, tris, tri_local, part_members(slave_part, parts),
+    args = scatter_args(head, tris, part_members(slave_part, parts),
                         CK.part_slot_lists(slot_ptr, slot_part, slave_part, parts), slot_part, parts, buffers, tail)
-    serial = (head[0], tris, tri_local, head[1], slot_ptr, *buffers.values(), *tail)
+    serial = (head[0], tris, tri_local, head[2], slot_ptr, *buffers.values(), *tail)
     return args, serial
 
 
-def scatter_args(head, tris, tri_local, members, lists, slot_part, parts, b, tail):
+def scatter_args(head, tris, members, lists, slot_part, parts, b, tail):
     """The scatter's arguments: its master records made from the slot buffers b (what
     ``pair_forces`` writes beside them, ``CK.master_records``)."""
     n = slot_part.size
     part_master_ptr, master_pos = CK.master_order(slot_part, parts)
     m_node = np.full((n, MASTER_RECORD_NODES), -7, dtype=np.int32)
     m_val = np.full((n, MASTER_RECORD_COLUMNS), np.nan)
-    CK.master_records(master_pos, tris, tri_local, b["p_near"], b["p_tri"], b["p_k"], b["p_w"], b["p_f"], m_node, m_val)
+    CK.master_records(master_pos, tris, b["p_near"], b["p_tri"], b["p_k"], b["p_w"], b["p_f"], m_node, m_val)
     return (*head, *members, *lists, part_master_ptr, m_node, m_val, b["p_near"], b["p_tri"], b["p_f"], b["p_g"],
             b["p_k"], b["p_e"], b["p_d"], b["p_dw"], *tail)
 
@@ -150,7 +152,7 @@ def test_part_slot_lists_hold_each_slot_once_per_side_in_slot_order():
     increasing within each part (logic of the layout the scatter's order rests on)."""
     args, serial = _slots(seed=2)
     slot_ptr = serial[4]
-    slot_slave, ptr, part_slot = args[4:7]
+    slot_slave, ptr, part_slot = args[5:8]
     slaves_part = np.repeat(np.arange(slot_ptr.size - 1), np.diff(slot_ptr))
     assert np.array_equal(slot_slave, slaves_part)
     for p in range(ptr.size - 1):
@@ -262,9 +264,8 @@ def test_a_restored_term_scatters_its_restored_slots(coarse_spheres):
     at = term.master_pos
     near, acting = term.p_near >= 0, term.p_tri >= 0
     assert near.any() and acting.any() and not acting.all()
-    assert np.array_equal(term.m_node[at[near], :3], term.tri_local[term.p_near[near]])
-    assert np.array_equal(term.m_node[at[acting], 3:], term.tris[term.p_tri[acting]])
-    assert np.all(term.m_node[at[~near], :3] == -1) and np.all(term.m_node[at[~acting], 3:] == -1)
+    assert np.array_equal(term.m_node[at[near], :3], term.tris[term.p_near[near]])
+    assert np.all(term.m_node[at[~near], :3] == -1) and np.array_equal(term.m_node[at, 3], acting.astype(np.int32))
     assert term.m_val[at].tobytes() == np.column_stack([term.p_k, term.p_w, term.p_f]).tobytes()
     saved = term.checkpoint_state()
     records = ("master_pos", "part_master_ptr", "m_node", "m_val")

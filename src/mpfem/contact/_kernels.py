@@ -317,9 +317,9 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
 
     Master records (for ``scatter``'s master side, read there in sequence): an evaluated slot j
     also writes row m = master_pos[j] (``master_order``) of m_node (int32: the nearest facet's
-    slave indices tri_local[p_near[j]], the acting facet's nodes tris[p_tri[j]]; -1 for none)
-    and m_val (k, w_0..w_2, f_x..f_z), each field when and as it writes p_near, p_tri, p_k, p_w,
-    p_f, so that the records are at all times what ``master_records`` makes from those.
+    nodes tris[p_near[j]], -1 for none, then 1 if the slot acts, else 0) and m_val (k, w_0..w_2,
+    f_x..f_z), each field when and as it writes p_near, p_tri, p_k, p_w, p_f, so that the
+    records are at all times what ``master_records`` makes from those.
     """
     nodal = k_at_node.shape[0] > 0
     skipping = p_clear.shape[0] > 0
@@ -350,8 +350,9 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
             p_dw[j] = 0.0
             p_near[j] = t
             m = master_pos[j]
-            for c in range(3):
-                m_node[m, c] = tri_local[t, c] if t >= 0 else -1
+            m_node[m, 0] = i0  # -1 without a facet (_nearest)
+            m_node[m, 1] = i1
+            m_node[m, 2] = i2
             k = 0.0
             kn = 0.0
             if t >= 0:
@@ -376,8 +377,7 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
                 hist[j, 4] = g
             if t < 0 or g >= 0.0:
                 p_tri[j] = -1
-                for c in range(3):
-                    m_node[m, 3 + c] = -1
+                m_node[m, 3] = 0
                 p_e[j] = 0.0
                 p_d[j] = 0.0
                 hist[j, 0] = 0.0
@@ -421,9 +421,7 @@ def pair_forces(slaves, x, v, dt, tris, tri_nbr, tri_local, vt_ptr, vt_tri, slot
                 hist[j, 1] = ty
                 hist[j, 2] = tz
             p_tri[j] = t
-            m_node[m, 3] = i0
-            m_node[m, 4] = i1
-            m_node[m, 5] = i2
+            m_node[m, 3] = 1
             fx = fn * nx + tx
             fy = fn * ny + ty
             fz = fn * nz + tz
@@ -493,25 +491,24 @@ def master_order(slot_part, n_parts):
 
 
 @nb.njit(cache=True)
-def master_records(master_pos, tris, tri_local, p_near, p_tri, p_k, p_w, p_f, m_node, m_val):
+def master_records(master_pos, tris, p_near, p_tri, p_k, p_w, p_f, m_node, m_val):
     """The master records from the slot buffers (what ``pair_forces`` writes beside them): at
-    m = master_pos[j], m_node[m, 0:3] = tri_local[p_near[j]] and m_node[m, 3:6] = tris[p_tri[j]]
-    (-1 where the slot has no such facet), m_val[m] = (p_k[j], p_w[j, :], p_f[j, :]). For a
-    state restored from a checkpoint (an older one has no records)."""
+    m = master_pos[j], m_node[m, 0:3] = tris[p_near[j]] (-1 without a facet), m_node[m, 3] = 1 if
+    p_tri[j] >= 0 (acting) else 0, m_val[m] = (p_k[j], p_w[j, :], p_f[j, :]). For a state
+    restored from a checkpoint (an older one has no records)."""
     for j in range(master_pos.shape[0]):
         m = master_pos[j]
         tn = p_near[j]
-        t = p_tri[j]
+        m_node[m, 3] = 1 if p_tri[j] >= 0 else 0
         m_val[m, 0] = p_k[j]
         for c in range(3):
-            m_node[m, c] = tri_local[tn, c] if tn >= 0 else -1
-            m_node[m, 3 + c] = tris[t, c] if t >= 0 else -1
+            m_node[m, c] = tris[tn, c] if tn >= 0 else -1
             m_val[m, 1 + c] = p_w[j, c]
             m_val[m, 4 + c] = p_f[j, c]
 
 
 @nb.njit(cache=True, parallel=True)
-def scatter(slaves, tri_size, part_slave_ptr, part_slave, slot_slave, part_slot_ptr, part_slot,
+def scatter(slaves, node_slave, tri_size, part_slave_ptr, part_slave, slot_slave, part_slot_ptr, part_slot,
             part_master_ptr, m_node, m_val, p_near, p_tri, p_f, p_g, p_k, p_e, p_d, p_dw, force, row, row_used):
     """Add the slot forces to the nodes and sum the row sums of the springs of every slot on every
     contact node (slave index), acting or not (a slot is a pair that may close before the next
@@ -531,7 +528,9 @@ def scatter(slaves, tri_size, part_slave_ptr, part_slave, slot_slave, part_slot_
     Memory: the slave side reads the slot buffers (p_near, p_tri, p_f, p_g, p_k) of P's own
     slaves' slots, in sequence; the master side reads P's master records (m_node, m_val from
     ``pair_forces``, from part_master_ptr[P] on, ``master_order``) in sequence too, not the slot
-    buffers of slots spread over the neighbours' slaves nor the facets' rows of tris, tri_local.
+    buffers of slots spread over the neighbours' slaves nor the facets' rows of tris, tri_local;
+    a facet node's row is at node_slave[node] (model node -> slave index, -1 off the surface),
+    P's own few nodes.
 
     Returns (stored energy mJ, slip dissipation mJ, offset work mJ, active slots, deepest
     penetration into any other part mm, deepest penetration over the facet's mean edge, number
@@ -573,13 +572,13 @@ def scatter(slaves, tri_size, part_slave_ptr, part_slave, slot_slave, part_slot_
                 if m_node[m, 0] >= 0:  # a nearest facet: its springs
                     k = m_val[m, 0]
                     for c in range(3):
-                        row[m_node[m, c]] += 2.0 * m_val[m, 1 + c] * k
-                if m_node[m, 3] >= 0:  # acting: its forces
+                        row[node_slave[m_node[m, c]]] += 2.0 * m_val[m, 1 + c] * k
+                if m_node[m, 3] != 0:  # acting (on its nearest facet): its forces
                     fx = m_val[m, 4]
                     fy = m_val[m, 5]
                     fz = m_val[m, 6]
                     for c in range(3):
-                        b = m_node[m, 3 + c]
+                        b = m_node[m, c]
                         w = m_val[m, 1 + c]
                         force[b, 0] -= w * fx
                         force[b, 1] -= w * fy

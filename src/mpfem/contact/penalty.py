@@ -164,9 +164,9 @@ HISTORY_COLUMNS = 5
 #: Columns of a slot's master record (``CK.pair_forces``, ``CK.scatter``): the spring k (N/mm),
 #: the nearest facet's weights w_0..w_2, the force on the slave node f_x..f_z (N).
 MASTER_RECORD_COLUMNS = 7
-#: Columns of a slot's master record of nodes: the nearest facet's slave indices (0-2, the rows
-#: its springs add to), the acting facet's model nodes (3-5, where its forces go); int32.
-MASTER_RECORD_NODES = 6
+#: Columns of a slot's master record of nodes (int32): the nearest facet's model nodes (0-2, -1
+#: without one), 1 if the slot acts on it else 0 (3).
+MASTER_RECORD_NODES = 4
 
 
 class ParticleContact(CheckpointedTerm):
@@ -301,6 +301,8 @@ class ParticleContact(CheckpointedTerm):
             self.k_at_node[slaves] = k_sum / np.maximum(facets_around, 1)
         self.row = np.zeros(s)
         self.row_used = np.zeros(s)
+        self.node_slave = np.full(model.n_nodes, -1, dtype=np.int32)  # model node -> slave index (CK.scatter)
+        self.node_slave[self.slaves] = np.arange(s, dtype=np.int32)
         n_parts = int(self.slave_part.max()) + 1 if s else 0
         self.part_shift = np.zeros((n_parts, 3))
         self.part_spread = np.zeros(n_parts)
@@ -356,7 +358,7 @@ class ParticleContact(CheckpointedTerm):
         self.part_master_ptr, self.master_pos = CK.master_order(self.search.slot_part, self.part_shift.shape[0])
         self.m_node = np.full((n, MASTER_RECORD_NODES), -1, dtype=np.int32)
         self.m_val = np.zeros((n, MASTER_RECORD_COLUMNS))
-        CK.master_records(self.master_pos, self.tris, self.tri_local, self.p_near, self.p_tri, self.p_k, self.p_w,
+        CK.master_records(self.master_pos, self.tris, self.p_near, self.p_tri, self.p_k, self.p_w,
                           self.p_f, self.m_node, self.m_val)
 
     def _relayout(self) -> None:
@@ -458,7 +460,7 @@ class ParticleContact(CheckpointedTerm):
         self._relief = relief
         self._pairs(state, relief, relief_prev)
         energy, dissipation, work, n_active, pen, frac, grown = CK.scatter(
-            self.slaves, self.tri_size, self.part_slave_ptr, self.part_slave,
+            self.slaves, self.node_slave, self.tri_size, self.part_slave_ptr, self.part_slave,
             *self._slot_lists(), self.part_master_ptr, self.m_node, self.m_val, self.p_near, self.p_tri, self.p_f,
             self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, state.force, self.row, self.row_used)
         if self.friction > 0.0:
@@ -515,7 +517,7 @@ class ParticleContact(CheckpointedTerm):
     def part_forces(self, model) -> np.ndarray:
         """(P, 3) contact force on each part at the last apply (sums to zero: momentum)."""
         f = np.zeros((model.n_nodes, 3))
-        CK.scatter(self.slaves, self.tri_size, self.part_slave_ptr, self.part_slave,
+        CK.scatter(self.slaves, self.node_slave, self.tri_size, self.part_slave_ptr, self.part_slave,
                    *self._slot_lists(), self.part_master_ptr, self.m_node, self.m_val, self.p_near, self.p_tri, self.p_f,
                    self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, f, np.zeros_like(self.row), self.row_used)
         out = np.zeros((len(model.parts), 3))
