@@ -522,8 +522,8 @@ def scatter(slaves, node_slave, tri_size, part_slave_ptr, part_slave, slot_slave
     slave node on P's slave side, the facet's nodes on its master side), then counts P's grown
     rows. Every node belongs to one part, so each node receives the additions of a serial pass
     in slot order, in that order: the same bits on any number of threads. Stored energy,
-    dissipation and offset work are summed in a serial pass in slot order; the counts and maxima
-    are order-free.
+    dissipation and offset work are summed in a serial pass in slot order, one more iteration of
+    the parallel loop (beside the parts' walks on 2 threads); the counts and maxima are order-free.
 
     Memory: the slave side reads the slot buffers (p_near, p_tri, p_f, p_g, p_k) of P's own
     slaves' slots, in sequence; the master side reads P's master records (m_node, m_val from
@@ -541,66 +541,75 @@ def scatter(slaves, node_slave, tri_size, part_slave_ptr, part_slave, slot_slave
     part_pen = np.zeros(n_parts)
     part_frac = np.zeros(n_parts)
     part_grown = np.zeros(n_parts, dtype=np.int64)
-    for p in prange(n_parts):
-        for q in range(part_slave_ptr[p], part_slave_ptr[p + 1]):
-            row[part_slave[q]] = 0.0
-        acting = 0
-        deepest = 0.0
-        deepest_frac = 0.0
-        m = part_master_ptr[p]  # P's next master record
-        for q in range(part_slot_ptr[p], part_slot_ptr[p + 1]):
-            if part_slot[q] % 2 == 0:  # slave side: slot j's slave node is in part p
-                j = part_slot[q] // 2
-                i = slot_slave[j]
-                g = -p_g[j]
-                if g > deepest:
-                    deepest = g
-                if p_near[j] >= 0:
-                    row[i] += 2.0 * p_k[j]
-                t = p_tri[j]
-                if t < 0:
-                    continue
-                a = slaves[i]
-                force[a, 0] += p_f[j, 0]
-                force[a, 1] += p_f[j, 1]
-                force[a, 2] += p_f[j, 2]
-                acting += 1
-                r = g / tri_size[t]
-                if r > deepest_frac:
-                    deepest_frac = r
-            else:  # master side: the slot's facet is in part p, its record is m
-                if m_node[m, 0] >= 0:  # a nearest facet: its springs
-                    k = m_val[m, 0]
-                    for c in range(3):
-                        row[node_slave[m_node[m, c]]] += 2.0 * m_val[m, 1 + c] * k
-                if m_node[m, 3] != 0:  # acting (on its nearest facet): its forces
-                    fx = m_val[m, 4]
-                    fy = m_val[m, 5]
-                    fz = m_val[m, 6]
-                    for c in range(3):
-                        b = m_node[m, c]
-                        w = m_val[m, 1 + c]
-                        force[b, 0] -= w * fx
-                        force[b, 1] -= w * fy
-                        force[b, 2] -= w * fz
-                m += 1
-        grown_rows = 0
-        for q in range(part_slave_ptr[p], part_slave_ptr[p + 1]):
-            i = part_slave[q]
-            if row[i] > row_used[i]:
-                grown_rows += 1
-        part_active[p] = acting
-        part_pen[p] = deepest
-        part_frac[p] = deepest_frac
-        part_grown[p] = grown_rows
-    energy = 0.0
-    dissipation = 0.0
-    work = 0.0
-    for j in range(slot_slave.shape[0]):
-        work += p_dw[j]
-        if p_tri[j] >= 0:
-            energy += p_e[j]
-            dissipation += p_d[j]
+    sums = np.zeros(3)  # stored energy, dissipation, offset work
+    for p in prange(n_parts + 1):  # the parts' walks, and the serial energy pass as one more iteration
+        if p == n_parts:
+            e_sum = 0.0
+            d_sum = 0.0
+            w_sum = 0.0
+            for j in range(slot_slave.shape[0]):
+                w_sum += p_dw[j]
+                if p_tri[j] >= 0:
+                    e_sum += p_e[j]
+                    d_sum += p_d[j]
+            sums[0] = e_sum
+            sums[1] = d_sum
+            sums[2] = w_sum
+        else:
+            for q in range(part_slave_ptr[p], part_slave_ptr[p + 1]):
+                row[part_slave[q]] = 0.0
+            acting = 0
+            deepest = 0.0
+            deepest_frac = 0.0
+            m = part_master_ptr[p]  # P's next master record
+            for q in range(part_slot_ptr[p], part_slot_ptr[p + 1]):
+                if part_slot[q] % 2 == 0:  # slave side: slot j's slave node is in part p
+                    j = part_slot[q] // 2
+                    i = slot_slave[j]
+                    g = -p_g[j]
+                    if g > deepest:
+                        deepest = g
+                    if p_near[j] >= 0:
+                        row[i] += 2.0 * p_k[j]
+                    t = p_tri[j]
+                    if t < 0:
+                        continue
+                    a = slaves[i]
+                    force[a, 0] += p_f[j, 0]
+                    force[a, 1] += p_f[j, 1]
+                    force[a, 2] += p_f[j, 2]
+                    acting += 1
+                    r = g / tri_size[t]
+                    if r > deepest_frac:
+                        deepest_frac = r
+                else:  # master side: the slot's facet is in part p, its record is m
+                    if m_node[m, 0] >= 0:  # a nearest facet: its springs
+                        k = m_val[m, 0]
+                        for c in range(3):
+                            row[node_slave[m_node[m, c]]] += 2.0 * m_val[m, 1 + c] * k
+                    if m_node[m, 3] != 0:  # acting (on its nearest facet): its forces
+                        fx = m_val[m, 4]
+                        fy = m_val[m, 5]
+                        fz = m_val[m, 6]
+                        for c in range(3):
+                            b = m_node[m, c]
+                            w = m_val[m, 1 + c]
+                            force[b, 0] -= w * fx
+                            force[b, 1] -= w * fy
+                            force[b, 2] -= w * fz
+                    m += 1
+            grown_rows = 0
+            for q in range(part_slave_ptr[p], part_slave_ptr[p + 1]):
+                i = part_slave[q]
+                if row[i] > row_used[i]:
+                    grown_rows += 1
+            part_active[p] = acting
+            part_pen[p] = deepest
+            part_frac[p] = deepest_frac
+            part_grown[p] = grown_rows
+    energy = sums[0]
+    dissipation = sums[1]
+    work = sums[2]
     n_active = 0
     pen = 0.0
     frac = 0.0
