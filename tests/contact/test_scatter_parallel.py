@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from mpfem.contact import _kernels as CK
-from mpfem.contact.penalty import MASTER_RECORD_COLUMNS, MASTER_RECORD_NODES, ParticleContact, part_members
+from mpfem.contact.penalty import (MASTER_RECORD_COLUMNS, MASTER_RECORD_NODES, MASTER_RECORD_STATE, ParticleContact,
+                                   part_members)
 from mpfem.solver.contact_mass import grow_masses
 
 from contact_setups import colliding_spheres
@@ -250,10 +251,10 @@ def test_grow_masses_gives_the_serial_bits():
 
 def test_a_restored_term_scatters_its_restored_slots(coarse_spheres):
     """A term restored from a checkpoint (a fresh term, bound, its state restored), with the
-    scatter's lists and master records in the checkpoint, without the records (a checkpoint
-    written before session 9) and without the lists too (before session 7): the same contact
-    forces and master records as the term it was captured from, bit for bit. And the records that
-    ``pair_forces`` wrote in the run are the slot buffers' values in the master order."""
+    scatter's lists in the checkpoint and without them (before session 7); the master records are
+    never in it (session 9, derived on restore): the same contact forces and master records as
+    the term it was captured from, bit for bit. And the records that ``pair_forces`` wrote in the
+    run are the slot buffers' values in the master order."""
     from mpfem.solver.simulation import Simulation
 
     model = colliding_spheres(coarse_spheres)
@@ -268,10 +269,9 @@ def test_a_restored_term_scatters_its_restored_slots(coarse_spheres):
     assert np.all(term.m_node[at[~near], :3] == -1) and np.array_equal(term.m_node[at, 3], acting.astype(np.int32))
     assert term.m_val[at].tobytes() == np.column_stack([term.p_k, term.p_w, term.p_f]).tobytes()
     saved = term.checkpoint_state()
-    records = ("master_pos", "part_master_ptr", "m_node", "m_val")
-    no_records = {k: v for k, v in saved.items() if k not in records}
-    old = {k: v for k, v in no_records.items() if k not in ("slot_slave", "part_slot_ptr", "part_slot")}
-    for state in (saved, no_records, old):
+    assert not set(MASTER_RECORD_STATE) & set(saved) and "p_w" in saved
+    old = {k: v for k, v in saved.items() if k not in ("slot_slave", "part_slot_ptr", "part_slot")}
+    for state in (saved, old):
         fresh = ParticleContact(friction=0.2)
         fresh.bind(model)
         fresh.restore_state(state)

@@ -167,6 +167,9 @@ MASTER_RECORD_COLUMNS = 7
 #: Columns of a slot's master record of nodes (int32): the nearest facet's model nodes (0-2, -1
 #: without one), 1 if the slot acts on it else 0 (3).
 MASTER_RECORD_NODES = 4
+#: The term's attributes that hold the master records and their layout: derived (from the slot
+#: buffers and the broad phase's layout), left out of checkpoints.
+MASTER_RECORD_STATE = ("part_master_ptr", "master_pos", "m_node", "m_val")
 
 
 class ParticleContact(CheckpointedTerm):
@@ -424,10 +427,18 @@ class ParticleContact(CheckpointedTerm):
         s = t / self._relief_time
         return 1.0 - s * s * (3.0 - 2.0 * s) * 10.0 ** (-INITIAL_OVERLAP_RAMP_DECADES * (1.0 - s))
 
+    def checkpoint_state(self) -> dict:
+        """The generic state less the master records (``MASTER_RECORD_STATE``: derived from the
+        slot buffers on restore, ~80 bytes a slot that a checkpoint need not carry)."""
+        state = super().checkpoint_state()
+        for name in MASTER_RECORD_STATE:
+            state.pop(name, None)
+        return state
+
     def restore_state(self, saved: dict) -> None:
         super().restore_state(saved)
         self.search.derive_candidate_vertices()  # derived from the restored candidates (older checkpoints lack it)
-        self._resize_master_records()  # likewise, from the restored slot buffers
+        self._resize_master_records()  # likewise, from the restored slot buffers (not in checkpoints)
 
     def _pairs(self, state, relief: float, relief_prev: float) -> None:
         bp = self.search
