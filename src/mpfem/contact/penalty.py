@@ -355,7 +355,7 @@ class ParticleContact(CheckpointedTerm):
     def _resize_master_records(self) -> None:
         """The master records in the broad phase's slot layout (``CK.master_order``), made from
         the slot buffers (``CK.master_records``): after a relayout (fresh buffers) and after a
-        restore (an older checkpoint has no records). ``CK.pair_forces`` keeps them up to date
+        restore (checkpoints do not carry them). ``CK.pair_forces`` keeps them up to date
         beside the slot buffers; ``CK.scatter``'s master side reads them in sequence."""
         n = self.p_near.shape[0]
         self.part_master_ptr, self.master_pos = CK.master_order(self.search.slot_part, self.part_shift.shape[0])
