@@ -495,7 +495,7 @@ def master_records(master_pos, tris, p_near, p_tri, p_k, p_w, p_f, m_node, m_val
     """The master records from the slot buffers (what ``pair_forces`` writes beside them): at
     m = master_pos[j], m_node[m, 0:3] = tris[p_near[j]] (-1 without a facet), m_node[m, 3] = 1 if
     p_tri[j] >= 0 (acting) else 0, m_val[m] = (p_k[j], p_w[j, :], p_f[j, :]). For a state
-    restored from a checkpoint (an older one has no records)."""
+    restored from a checkpoint (checkpoints do not carry the records)."""
     for j in range(master_pos.shape[0]):
         m = master_pos[j]
         tn = p_near[j]
