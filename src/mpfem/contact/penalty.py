@@ -161,6 +161,16 @@ CLEARANCE_MARGIN_SKINS = 1e-6
 #: gap of the previous step (4, mm).
 HISTORY_COLUMNS = 5
 
+#: Columns of a slot's master record (``CK.pair_forces``, ``CK.scatter``): the spring k (N/mm),
+#: the nearest facet's weights w_0..w_2, the force on the slave node f_x..f_z (N).
+MASTER_RECORD_COLUMNS = 7
+#: Columns of a slot's master record of nodes (int32): the nearest facet's model nodes (0-2, -1
+#: without one), 1 if the slot acts on it else 0 (3).
+MASTER_RECORD_NODES = 4
+#: The term's attributes that hold the master records and their layout: derived (from the slot
+#: buffers and the broad phase's layout), left out of checkpoints.
+MASTER_RECORD_STATE = ("part_master_ptr", "master_pos", "m_node", "m_val")
+
 
 class ParticleContact(CheckpointedTerm):
     """Penalty contact between the surfaces of different parts (a solver term).
@@ -294,6 +304,8 @@ class ParticleContact(CheckpointedTerm):
             self.k_at_node[slaves] = k_sum / np.maximum(facets_around, 1)
         self.row = np.zeros(s)
         self.row_used = np.zeros(s)
+        self.node_slave = np.full(model.n_nodes, -1, dtype=np.int32)  # model node -> slave index (CK.scatter)
+        self.node_slave[self.slaves] = np.arange(s, dtype=np.int32)
         n_parts = int(self.slave_part.max()) + 1 if s else 0
         self.part_shift = np.zeros((n_parts, 3))
         self.part_spread = np.zeros(n_parts)
@@ -338,6 +350,19 @@ class ParticleContact(CheckpointedTerm):
         self.p_clear = np.full(n if skipping else 0, -np.inf)  # every slot is evaluated after a build
         self.p_rel = np.zeros((n if skipping else 0, 3))
         self.p_eval = np.zeros(n if skipping else 0, dtype=np.int8)
+        self._resize_master_records()
+
+    def _resize_master_records(self) -> None:
+        """The master records in the broad phase's slot layout (``CK.master_order``), made from
+        the slot buffers (``CK.master_records``): after a relayout (fresh buffers) and after a
+        restore (checkpoints do not carry them). ``CK.pair_forces`` keeps them up to date
+        beside the slot buffers; ``CK.scatter``'s master side reads them in sequence."""
+        n = self.p_near.shape[0]
+        self.part_master_ptr, self.master_pos = CK.master_order(self.search.slot_part, self.part_shift.shape[0])
+        self.m_node = np.full((n, MASTER_RECORD_NODES), -1, dtype=np.int32)
+        self.m_val = np.zeros((n, MASTER_RECORD_COLUMNS))
+        CK.master_records(self.master_pos, self.tris, self.p_near, self.p_tri, self.p_k, self.p_w,
+                          self.p_f, self.m_node, self.m_val)
 
     def _relayout(self) -> None:
         """After a broad-phase rebuild: size the slot buffers, carry the slot history over."""
@@ -402,9 +427,18 @@ class ParticleContact(CheckpointedTerm):
         s = t / self._relief_time
         return 1.0 - s * s * (3.0 - 2.0 * s) * 10.0 ** (-INITIAL_OVERLAP_RAMP_DECADES * (1.0 - s))
 
+    def checkpoint_state(self) -> dict:
+        """The generic state less the master records (``MASTER_RECORD_STATE``: derived from the
+        slot buffers on restore, ~80 bytes a slot that a checkpoint need not carry)."""
+        state = super().checkpoint_state()
+        for name in MASTER_RECORD_STATE:
+            state.pop(name, None)
+        return state
+
     def restore_state(self, saved: dict) -> None:
         super().restore_state(saved)
         self.search.derive_candidate_vertices()  # derived from the restored candidates (older checkpoints lack it)
+        self._resize_master_records()  # likewise, from the restored slot buffers (not in checkpoints)
 
     def _pairs(self, state, relief: float, relief_prev: float) -> None:
         bp = self.search
@@ -416,7 +450,7 @@ class ParticleContact(CheckpointedTerm):
                        self.tau_max or 0.0, self.area, relief, relief_prev, self.hist, self.p_near, self.p_tri, self.p_w,
                        self.p_f, self.p_fn, self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, self.k_at_node,
                        self.slave_part, bp.slot_part, self.part_shift, self.part_spread, self.p_clear, self.p_rel,
-                       self.p_eval, CLEARANCE_MARGIN_SKINS * bp.skin)
+                       self.p_eval, CLEARANCE_MARGIN_SKINS * bp.skin, self.master_pos, self.m_node, self.m_val)
         n = bp.n_slots
         self.n_slot_steps += n
         self.n_slot_visits += int(np.count_nonzero(self.p_eval)) if self.p_clear.size else n
@@ -437,9 +471,9 @@ class ParticleContact(CheckpointedTerm):
         self._relief = relief
         self._pairs(state, relief, relief_prev)
         energy, dissipation, work, n_active, pen, frac, grown = CK.scatter(
-            self.slaves, self.tris, self.tri_local, self.tri_size, self.part_slave_ptr, self.part_slave,
-            *self._slot_lists(), self.p_near, self.p_tri, self.p_w, self.p_f, self.p_g, self.p_k, self.p_e, self.p_d,
-            self.p_dw, state.force, self.row, self.row_used)
+            self.slaves, self.node_slave, self.tri_size, self.part_slave_ptr, self.part_slave,
+            *self._slot_lists(), self.part_master_ptr, self.m_node, self.m_val, self.p_near, self.p_tri, self.p_f,
+            self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, state.force, self.row, self.row_used)
         if self.friction > 0.0:
             self._FD += dissipation
         self._WK += work
@@ -494,9 +528,9 @@ class ParticleContact(CheckpointedTerm):
     def part_forces(self, model) -> np.ndarray:
         """(P, 3) contact force on each part at the last apply (sums to zero: momentum)."""
         f = np.zeros((model.n_nodes, 3))
-        CK.scatter(self.slaves, self.tris, self.tri_local, self.tri_size, self.part_slave_ptr, self.part_slave,
-                   *self._slot_lists(), self.p_near, self.p_tri, self.p_w, self.p_f, self.p_g, self.p_k, self.p_e,
-                   self.p_d, self.p_dw, f, np.zeros_like(self.row), self.row_used)
+        CK.scatter(self.slaves, self.node_slave, self.tri_size, self.part_slave_ptr, self.part_slave,
+                   *self._slot_lists(), self.part_master_ptr, self.m_node, self.m_val, self.p_near, self.p_tri, self.p_f,
+                   self.p_g, self.p_k, self.p_e, self.p_d, self.p_dw, f, np.zeros_like(self.row), self.row_used)
         out = np.zeros((len(model.parts), 3))
         np.add.at(out, model.topology.node_part, f)
         return out
@@ -559,10 +593,11 @@ class ParticleContact(CheckpointedTerm):
 
     def spring_rows(self) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
         """What ``row_springs`` is made of, for a caller that forms it on its way
-        (``solver.contact_mass.grow_masses``): (slave nodes (each once), the row sums of the last
-        apply, ROW_SUM_HEADROOM, ``row_used``), the caller to set row_used = headroom * row (the
-        scatter compares the next row sums with it)."""
-        return self.slaves, self.row, ROW_SUM_HEADROOM, self.row_used
+        (``solver.contact_mass.grow_masses``): (``node_slave``, model node -> slave index, -1 off
+        the surface; the row sums of the last apply, by slave; ROW_SUM_HEADROOM; ``row_used``),
+        the caller to set row_used = headroom * row (the scatter compares the next row sums with
+        it)."""
+        return self.node_slave, self.row, ROW_SUM_HEADROOM, self.row_used
 
 
 def mass_penalty_increment(model) -> float:

@@ -247,7 +247,6 @@ class ContactMassScaling(CheckpointedTerm):
         # particle contact's rows go into grow_masses when no springs are added after them
         rows = [t for t in self.terms if hasattr(t, "spring_rows")]
         self._fused = rows[0] if len(rows) == 1 and self.terms[-1] is rows[0] else None
-        self._rows_at = None
         self._no_rows = no_rows()
         self._work = self._added = 0.0
         self._nodes = 0
@@ -257,8 +256,8 @@ class ContactMassScaling(CheckpointedTerm):
         k_row = self.k_row
         rows = self._no_rows
         for term in self.terms:
-            if term is self._fused:
-                rows = self._fused_rows(model)
+            if term is self._fused:  # its rows (by its node -> slave map) added inside grow_masses
+                rows = term.spring_rows()
                 continue
             skin_springs = getattr(term, "add_skin_springs", None)
             if skin_springs is not None:  # a plane or cylinder wall: the add_near_springs pair below, over its looped nodes
@@ -281,15 +280,6 @@ class ContactMassScaling(CheckpointedTerm):
         self._work += d_energy
         self._added += added
         self._nodes += new_nodes
-
-    def _fused_rows(self, model) -> tuple:
-        """``grow_masses``' rows arguments of the particle contact term (``spring_rows``), with
-        its node -> slave index map (made at the first step)."""
-        slaves, row, headroom, row_used = self._fused.spring_rows()
-        if self._rows_at is None:
-            self._rows_at = np.full(model.n_nodes, -1, dtype=INDEX)
-            self._rows_at[slaves] = np.arange(slaves.shape[0], dtype=INDEX)
-        return self._rows_at, row, headroom, row_used
 
     def springs_changed(self) -> bool:
         """Always: the springs and masses are taken again at every step."""
