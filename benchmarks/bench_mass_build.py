@@ -32,14 +32,12 @@ import os
 import shutil
 import statistics
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
 from _common import RESULTS, report
-from bench_narrow import _checkpoint
+from bench_narrow import resumable_copy
 
 #: The build's kernels timed inside it, where the code version has them (module, name).
 BUILD_PARTS = (("mpfem.contact.search", "triangle_boxes"), ("mpfem.contact.search", "grid_shape"),
@@ -77,11 +75,7 @@ def run(particles: int, from_step: int, steps: int, rounds: int) -> dict:
     packing, _ = packing_path(particles, cache=RESULTS / "packings",
                               progress=lambda m: print(m, file=sys.stderr, flush=True))
     spec = CompactionSpec(packing=packing, threads=1, checkpoint_every=from_step)
-    cache = RESULTS / f"narrow_n{particles}_t1_step{from_step}"
-    _checkpoint(spec, cache, from_step)
-    out_dir = Path(tempfile.mkdtemp(prefix="bench_mass_build_"))
-    for name in ("checkpoint.h5", "compaction.json"):
-        shutil.copy(cache / name, out_dir / name)
+    out_dir = resumable_copy(spec, particles, 1, from_step, "bench_mass_build_")
     test = CompactionTest(spec, out_dir=out_dir)
     holder = {}
     build = test.simulation

@@ -62,6 +62,17 @@ def _counts(term) -> tuple[int, int, int]:
     return bp.n_slots, bp.n_slots, int(n_cand.sum())
 
 
+def resumable_copy(spec, particles: int, threads: int, from_step: int, prefix: str) -> Path:
+    """A temporary run folder holding the checkpoint of ``spec`` at step from_step (made once and
+    cached in results/narrow_n<particles>_t<threads>_step<from_step>/), to resume from."""
+    cache = RESULTS / f"narrow_n{particles}_t{threads}_step{from_step}"
+    _checkpoint(spec, cache, from_step)
+    out_dir = Path(tempfile.mkdtemp(prefix=prefix))
+    for name in ("checkpoint.h5", "compaction.json"):
+        shutil.copy(cache / name, out_dir / name)
+    return out_dir
+
+
 def _checkpoint(spec, folder: Path, from_step: int) -> None:
     """The run of ``spec`` to step from_step, its checkpoint and compaction.json in folder (once)."""
     from mpfem.compaction import CompactionTest
@@ -94,13 +105,7 @@ def run(particles: int, steps: int, threads: int, skip: float, replay: int, from
     threads = min(threads, numba.config.NUMBA_NUM_THREADS)
     numba.set_num_threads(threads)
     spec = CompactionSpec(packing=packing, threads=threads, checkpoint_every=from_step or 0)
-    out_dir = None
-    if from_step > 0:
-        cache = RESULTS / f"narrow_n{particles}_t{threads}_step{from_step}"
-        _checkpoint(spec, cache, from_step)
-        out_dir = Path(tempfile.mkdtemp(prefix="bench_narrow_"))
-        for name in ("checkpoint.h5", "compaction.json"):
-            shutil.copy(cache / name, out_dir / name)
+    out_dir = resumable_copy(spec, particles, threads, from_step, "bench_narrow_") if from_step > 0 else None
     test = CompactionTest(spec, out_dir=out_dir)
     kernel = CK.pair_forces
     scatter = CK.scatter
