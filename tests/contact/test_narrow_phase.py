@@ -161,9 +161,7 @@ def test_active_slots_resume_gives_the_same_bits(tmp_path):
 def test_candidate_corners_are_the_candidate_facets_after_builds_and_a_restore(coarse_spheres):
     """The narrow phase reads each candidate's corners from ``BroadPhase.cand_vtx``: after every
     build they are tris[cand_tri] (the numpy gather, another code path), and a term restored
-    from a checkpoint written without them (older checkpoints) derives them again."""
-    from mpfem.contact.term_state import capture_state
-
+    from a checkpoint, which does not carry them, derives them again."""
     model = colliding_spheres(coarse_spheres)
     sim = Simulation(model, [ParticleContact()], duration=2e-5)
     sim.run()
@@ -171,8 +169,8 @@ def test_candidate_corners_are_the_candidate_facets_after_builds_and_a_restore(c
     bp = term.search
     assert bp.n_builds >= 2 and bp.n_candidates > 0
     assert np.array_equal(bp.cand_vtx, bp.tris[bp.cand_tri])
-    saved = capture_state(term)
-    del saved["search"]["cand_vtx"]
+    saved = term.checkpoint_state()
+    assert "cand_vtx" not in saved["search"] and "cand_tri" in saved["search"]
     fresh = ParticleContact()
     fresh.bind(model)
     fresh.restore_state(saved)

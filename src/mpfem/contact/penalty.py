@@ -428,11 +428,14 @@ class ParticleContact(CheckpointedTerm):
         return 1.0 - s * s * (3.0 - 2.0 * s) * 10.0 ** (-INITIAL_OVERLAP_RAMP_DECADES * (1.0 - s))
 
     def checkpoint_state(self) -> dict:
-        """The generic state less the master records (``MASTER_RECORD_STATE``: derived from the
-        slot buffers on restore, ~80 bytes a slot that a checkpoint need not carry)."""
+        """The generic state less what ``restore_state`` derives again: the master records
+        (``MASTER_RECORD_STATE``, from the slot buffers, ~80 bytes a slot) and the broad phase's
+        candidate corners (``cand_vtx`` = tris[cand_tri], 12 bytes a candidate: ~85 MB of a
+        10,000-particle checkpoint)."""
         state = super().checkpoint_state()
         for name in MASTER_RECORD_STATE:
             state.pop(name, None)
+        state["search"].pop("cand_vtx", None)
         return state
 
     def restore_state(self, saved: dict) -> None:
