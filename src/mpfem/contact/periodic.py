@@ -250,7 +250,7 @@ class PeriodicContact(CheckpointedTerm):
     def penalty_springs(self, model) -> tuple[np.ndarray, np.ndarray]:
         """(real nodes, row sums N/mm): the inner term's rows with the ghost nodes' rows added
         to their sources' (module docstring)."""
-        _, rows = self.inner.penalty_springs(self.ext)
+        _, rows = self.inner.row_springs()  # read only: fold_rows makes the array handed out
         return self.spring_nodes, fold_rows(self.slave_src, rows, self.n_real, self.spring_nodes)
 
     def springs_changed(self) -> bool:
